@@ -1,0 +1,229 @@
+"""``LTWarehouse-v0``: a Care-O-bot-like omni base with two D435 RGB-D cameras in a PyBullet warehouse.
+
+The env is a thin template composed of parts built once: the world (scenario -> bodies), the robot
+(base + odometry), the cameras (render -> depth noise) and the task (reward terms). ``reset`` only
+moves things and re-seeds; ``step`` acts, simulates the substeps, observes and scores.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+from gymnasium import spaces
+
+from lt_env.config import EnvConfig, make_config
+from lt_env.robot.base import OmniBase
+from lt_env.robot.odometry import WheelOdometry
+from lt_env.scenario import load_scenario
+from lt_env.sensors.depth_noise import D435DepthNoise
+from lt_env.sensors.renderer import select_renderer
+from lt_env.sensors.rgbd_camera import RGBDCamera
+from lt_env.task import ExplorationTask
+from lt_env.views import render_view
+from lt_env.world.builder import World
+
+__all__ = ["LTWarehouseEnv", "ODOM_KEYS"]
+
+ODOM_KEYS = ("x", "y", "yaw", "vx", "vy", "wz")
+_ODOM_LIMIT = 1.0e4  # m or m/s: finite Box bounds on odometry, far beyond any warehouse
+_NON_COLLIDING = ("floor", "floor_line")
+
+
+class LTWarehouseEnv(gym.Env):
+    """Gymnasium env of a long-term SLAM warehouse.
+
+    Observation: ``rgb_<cam>`` (uint8 HxWx3), ``depth_<cam>`` (float32 HxW, metres, 0 = invalid) for
+    each enabled camera, and ``odom`` (x, y, yaw, vx, vy, wz in the odom frame, float64).
+    Action: normalised twist ``(vx, vy, wz)`` in [-1, 1]^3; values outside are clipped, NaN/inf or
+    a wrong shape raise ``ValueError``. Ground truth is only in ``info`` and :meth:`ground_truth`.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
+
+    def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **kwargs: Any):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.config = cfg = make_config(config, **kwargs)
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": cfg.control_hz}
+        self.scenario = load_scenario(cfg.scenario)
+        self._client: int | None = None
+        self._client = self._connect(render_mode)
+        c = self._client
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setPhysicsEngineParameter(fixedTimeStep=1.0 / cfg.physics_hz, physicsClientId=c)
+
+        # The EGL plugin must be loaded before any body exists, so the renderer is chosen first.
+        self.renderer = select_renderer(c, cfg.renderer) if cfg.cameras else "none"
+        self.world = World(c, self.scenario)
+        self.world.build()
+        self.robot = OmniBase(c, cfg.robot, cfg.mounts)
+        self.odometry = WheelOdometry(cfg.odometry, cfg.robot)
+        self.task = ExplorationTask(cfg.task)
+        self.cameras = {name: RGBDCamera(c, name, cfg.camera, self.renderer) for name in cfg.cameras}
+        self._noise = {name: D435DepthNoise(cfg.camera.noise, float(cam.K[0, 0])) for name, cam in self.cameras.items()}
+        self._optical = {name: f"camera_{name}_optical_frame" for name in self.cameras}
+        self._substeps = int(round(cfg.physics_hz / cfg.control_hz))
+        self._dt = 1.0 / cfg.control_hz
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        obs: dict[str, spaces.Space] = {}
+        h, w = cfg.camera.height, cfg.camera.width
+        for name in self.cameras:
+            obs[f"rgb_{name}"] = spaces.Box(0, 255, shape=(h, w, 3), dtype=np.uint8)
+            obs[f"depth_{name}"] = spaces.Box(0.0, np.float32(cfg.camera.max_depth), shape=(h, w), dtype=np.float32)
+        obs["odom"] = spaces.Box(-_ODOM_LIMIT, _ODOM_LIMIT, shape=(6,), dtype=np.float64)
+        self.observation_space = spaces.Dict(obs)
+
+        self._rngs: dict[str, np.random.Generator] = {}
+        self._time = 0.0
+        self._session = 0
+        self._masks: dict[str, np.ndarray] = {}
+        self._objects: list[dict] = []
+        self._category: dict[int, str] = {}
+        self._odom = np.zeros(6)
+        self._collisions: list[int] = []
+        self._last_obs: dict[str, np.ndarray] | None = None
+        self._has_reset = False
+
+    # ------------------------------------------------------------------ Gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if options:
+            unknown = set(options) - {"robot_pose"}
+            if unknown:
+                raise ValueError(f"reset options: unknown key(s) {sorted(unknown)} (known: ['robot_pose'])")
+        self._require_open()
+        entropy = self.np_random.integers(0, 2**63, size=4, dtype=np.int64)
+        children = np.random.SeedSequence([int(e) for e in entropy]).spawn(3 + len(self.cameras))
+        self._rngs = {"layout": np.random.default_rng(children[0]), "odometry": np.random.default_rng(children[1]),
+                      "task": np.random.default_rng(children[2])}
+        for i, name in enumerate(self.cameras):
+            self._rngs[f"noise_{name}"] = np.random.default_rng(children[3 + i])
+
+        self.world.reset(self._rngs["layout"])
+        x, y, yaw = (options or {}).get("robot_pose", self.scenario.spawn)
+        self.robot.reset(float(x), float(y), float(yaw))
+        self.odometry.reset(self._rngs["odometry"])
+        self._odom = np.zeros(6)
+        self.task.reset(float(x), float(y))
+        self._time = 0.0
+        self._objects = self.world.objects()
+        self._category = {o["id"]: o["category"] for o in self._objects}
+        self._collisions = []
+        self._has_reset = True
+        obs = self._observe()
+        return obs, self._info({})
+
+    def step(self, action):
+        self._require_open()
+        if not self._has_reset:
+            raise RuntimeError("step() called before reset()")
+        a = self._check_action(action)
+        self.robot.set_command(a)
+        c = self._client
+        for _ in range(self._substeps):
+            self.robot.substep(1.0 / self.config.physics_hz)
+            p.stepSimulation(physicsClientId=c)
+        self._time += self._dt
+        self._odom = self.odometry.update(self.robot.wheel_speeds(), self._dt)
+        self._collisions = self._contacts()
+        x, y, _ = self.robot.pose2d()
+        reward, terms = self.task.reward(float(x), float(y), bool(self._collisions))
+        obs = self._observe()
+        return obs, reward, False, False, self._info(terms)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        self._require_open()
+        return render_view(self._client, self.config, self.scenario, self.robot.pose2d())
+
+    def close(self):
+        if self._client is not None:
+            try:
+                p.disconnect(physicsClientId=self._client)
+            finally:
+                self._client = None
+
+    # ------------------------------------------------------------------ public extras
+    def ground_truth(self) -> dict:
+        """Ground truth for evaluation only: time, session, robot pose (map frame), objects, masks."""
+        self._require_open()
+        return {
+            "time": self._time,
+            "session": self._session,
+            "robot": {"pose": self.robot.pose().tolist()},
+            "objects": [dict(o) for o in self._objects],
+            "masks": dict(self._masks),
+        }
+
+    def camera_info(self, name: str) -> dict:
+        """K, size, frame id and the 4x4 transform ``base_link -> <name> optical frame`` of a camera."""
+        if name not in self.cameras:
+            raise ValueError(f"camera_info: unknown camera {name!r} (enabled: {list(self.cameras)})")
+        return self.cameras[name].info(self.robot.T_base_link(self._optical[name]))
+
+    @property
+    def client(self) -> int:
+        """The PyBullet physics client id of this env."""
+        self._require_open()
+        return self._client  # type: ignore[return-value]
+
+    # ------------------------------------------------------------------ internals
+    def _connect(self, render_mode: str | None) -> int:
+        if render_mode == "human":
+            if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+                raise RuntimeError("render_mode='human' opens the PyBullet GUI and needs a display; DISPLAY is not set")
+            return p.connect(p.GUI)
+        return p.connect(p.DIRECT)
+
+    def _require_open(self) -> None:
+        if self._client is None:
+            raise RuntimeError("the environment is closed")
+
+    @staticmethod
+    def _check_action(action) -> np.ndarray:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"action must be 3 numbers (vx, vy, wz), got {action!r}") from e
+        if a.shape != (3,):
+            raise ValueError(f"action must have shape (3,) (vx, vy, wz), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        return np.clip(a, -1.0, 1.0)
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        obs: dict[str, np.ndarray] = {}
+        self._masks = {}
+        for name, cam in self.cameras.items():
+            rgb, depth, seg = cam.render(self.robot.T_world_link(self._optical[name]))
+            obs[f"rgb_{name}"] = rgb
+            obs[f"depth_{name}"] = self._noise[name].apply(depth, self._rngs[f"noise_{name}"])
+            self._masks[name] = self.world.mask_to_ids(seg)
+        obs["odom"] = np.clip(self._odom, -_ODOM_LIMIT, _ODOM_LIMIT)
+        self._last_obs = obs
+        return obs
+
+    def _contacts(self) -> list[int]:
+        ids = set()
+        for body, link in self.robot.contacts():
+            oid = self.world.object_id_of(body, link)
+            if oid >= 0 and self._category.get(oid) not in _NON_COLLIDING:
+                ids.add(oid)
+        return sorted(ids)
+
+    def _info(self, reward_terms: dict[str, float]) -> dict:
+        return {
+            "time": self._time,
+            "session": self._session,
+            "collision": bool(self._collisions),
+            "collision_ids": list(self._collisions),
+            "reward_terms": reward_terms,
+            "ground_truth": self.ground_truth(),
+        }

@@ -1,0 +1,32 @@
+"""RGB-D cameras modelled on the Intel RealSense D435: camera model, rendering, noise, renderer choice."""
+
+from __future__ import annotations
+
+from lt_env.sensors.camera_model import (
+    backproject,
+    linearize_depth,
+    pixel_rays,
+    project,
+    projection_matrix,
+    scale_intrinsics,
+    view_matrix,
+)
+from lt_env.sensors.depth_noise import D435DepthNoise, depth_edges
+from lt_env.sensors.renderer import RendererError, select_renderer
+from lt_env.sensors.rgbd_camera import RGBDCamera, decode_segmentation
+
+__all__ = [
+    "D435DepthNoise",
+    "RGBDCamera",
+    "RendererError",
+    "backproject",
+    "decode_segmentation",
+    "depth_edges",
+    "linearize_depth",
+    "pixel_rays",
+    "project",
+    "projection_matrix",
+    "scale_intrinsics",
+    "select_renderer",
+    "view_matrix",
+]

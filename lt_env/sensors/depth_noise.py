@@ -1,0 +1,96 @@
+"""Intel RealSense D435-like depth noise, applied to a clean rendered depth image as a corrupter.
+
+Model (Intel's stereo RMS error formula): axial sigma(z) = scale * z^2 * subpixel / (f * baseline),
+Gaussian; then quantisation to ``depth_unit``; then dropout of pixels at depth discontinuities.
+Invalid pixels (0) stay 0. All randomness comes from the caller's ``numpy.random.Generator``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lt_env.config import DepthNoiseConfig
+
+__all__ = ["D435DepthNoise", "depth_edges"]
+
+
+def depth_edges(depth: np.ndarray, threshold: float) -> np.ndarray:
+    """Boolean mask of valid pixels with a 4-neighbour whose depth differs by more than ``threshold``.
+
+    The jump is relative to the nearer of the two depths, |a - b| / min(a, b); both pixels of such a
+    pair are marked. Pairs with an invalid (0) pixel are not edges.
+    """
+    z = np.asarray(depth)
+    if z.ndim != 2:
+        raise ValueError(f"depth: expected an H x W image, got shape {z.shape}")
+    out = np.zeros(z.shape, dtype=bool)
+    for a, b, oa, ob in (
+        (z[:, :-1], z[:, 1:], out[:, :-1], out[:, 1:]),
+        (z[:-1, :], z[1:, :], out[:-1, :], out[1:, :]),
+    ):
+        near = np.minimum(a, b)
+        jump = np.abs(a - b) > threshold * near
+        jump &= near > 0
+        oa |= jump
+        ob |= jump
+    return out
+
+
+class D435DepthNoise:
+    """Seeded, switchable D435 depth corrupter for one camera resolution (``fx`` in pixels)."""
+
+    def __init__(self, config: DepthNoiseConfig, fx: float):
+        if not (isinstance(fx, (int, float, np.floating)) and math.isfinite(fx) and fx > 0):
+            raise ValueError(f"fx: expected a positive focal length in pixels, got {fx!r}")
+        for key in ("subpixel", "baseline", "depth_unit", "edge_threshold", "scale"):
+            value = getattr(config, key)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"DepthNoiseConfig.{key}: expected a finite value >= 0, got {value!r}")
+        if config.baseline <= 0:
+            raise ValueError(f"DepthNoiseConfig.baseline: expected > 0, got {config.baseline!r}")
+        if not 0.0 <= config.edge_dropout <= 1.0:
+            raise ValueError(
+                f"DepthNoiseConfig.edge_dropout: expected in [0, 1], got {config.edge_dropout!r}"
+            )
+        self.config = config
+        self.fx = float(fx)
+        # sigma(z) = k * z^2 with k in 1/m
+        self.k = config.scale * config.subpixel / (self.fx * config.baseline)
+
+    def sigma(self, z: np.ndarray | float) -> np.ndarray | float:
+        """Axial standard deviation (m) of the depth noise at depth ``z`` (m)."""
+        return self.k * np.square(z)
+
+    def apply(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """A new float32 depth image with noise, quantisation and edge dropout; 0 stays 0."""
+        z = np.asarray(depth)
+        if z.ndim != 2 or z.dtype.kind != "f":
+            raise ValueError(f"depth: expected a float H x W image, got {z.dtype} shape {z.shape}")
+        if not self.config.enabled:
+            return z.astype(np.float32, copy=True)
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
+        cfg = self.config
+        z = z.astype(np.float32, copy=False)
+        valid = z > 0
+        # Draw full-size arrays every frame so the generator's stream does not depend on the scene.
+        noise = rng.standard_normal(z.shape, dtype=np.float32)
+        drop_u = rng.random(z.shape, dtype=np.float32)
+        out = z * z
+        out *= np.float32(self.k)
+        out *= noise
+        out += z
+        if cfg.depth_unit > 0:
+            unit = np.float32(cfg.depth_unit)
+            out /= unit
+            np.rint(out, out=out)
+            out *= unit
+        if cfg.edge_dropout > 0:
+            edges = depth_edges(z, cfg.edge_threshold)
+            valid &= ~(edges & (drop_u < np.float32(cfg.edge_dropout)))
+        # A reading that noise or rounding pushes to <= 0 reads as invalid, like a sensor's 0.
+        valid &= out > 0
+        out[~valid] = 0.0
+        return out

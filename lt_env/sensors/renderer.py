@@ -1,0 +1,234 @@
+"""Choice of PyBullet renderer: TinyRenderer (CPU) or the EGL plugin (OpenGL, GPU or Mesa).
+
+"auto" picks the faster one on this machine, measured once and cached atomically in
+``$XDG_CACHE_HOME/lt_env/renderer.json`` (default ``~/.cache``), so every process on a machine
+renders with the same renderer and same-seed observations stay bit-identical across processes.
+``LT_ENV_RENDERER=tiny|egl`` overrides "auto"; an explicit "tiny"/"egl" overrides both.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import logging
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pybullet as p
+
+__all__ = [
+    "ENV_VAR",
+    "RENDERERS",
+    "RendererError",
+    "cache_path",
+    "cached_choice",
+    "egl_plugin_path",
+    "load_egl",
+    "measure_renderers",
+    "renderer_flag",
+    "select_renderer",
+]
+
+log = logging.getLogger(__name__)
+
+RENDERERS = ("tiny", "egl")
+ENV_VAR = "LT_ENV_RENDERER"
+_CACHE_VERSION = 1
+_BENCH_SIZES = ((640, 480), (128, 96))
+
+
+class RendererError(ValueError):
+    """A renderer name or state is invalid (for example EGL requested after bodies were loaded)."""
+
+
+def renderer_flag(name: str) -> int:
+    """The ``p.getCameraImage(renderer=...)`` flag for "tiny" or "egl"."""
+    if name == "tiny":
+        return p.ER_TINY_RENDERER
+    if name == "egl":
+        return p.ER_BULLET_HARDWARE_OPENGL
+    raise RendererError(f"renderer: expected 'tiny' or 'egl', got {name!r}")
+
+
+def egl_plugin_path() -> str | None:
+    """Path of pybullet's ``eglRenderer`` plugin library, or None when pybullet ships none."""
+    spec = importlib.util.find_spec("eglRenderer")
+    return spec.origin if spec is not None and spec.origin else None
+
+
+def load_egl(client: int) -> bool:
+    """Load the EGL renderer plugin into ``client``; False (with a warning) when it cannot load.
+
+    Must run before the first body is created: bodies created earlier render but read -1 in the
+    EGL segmentation mask. Loading twice into one client is harmless (PyBullet returns the same id).
+    """
+    if p.getNumBodies(physicsClientId=client) > 0:
+        raise RendererError(
+            f"renderer 'egl': load the EGL plugin before creating bodies (client {client} already has "
+            f"{p.getNumBodies(physicsClientId=client)}); their segmentation would read -1"
+        )
+    path = egl_plugin_path()
+    if path is None:
+        log.warning("EGL renderer plugin not found in the pybullet installation; using TinyRenderer")
+        return False
+    try:
+        plugin = p.loadPlugin(path, "_eglRendererPlugin", physicsClientId=client)
+    except p.error as exc:
+        log.warning("EGL renderer plugin failed to load (%s); using TinyRenderer", exc)
+        return False
+    if plugin < 0:
+        log.warning("EGL renderer plugin failed to load (id %d); using TinyRenderer", plugin)
+        return False
+    return True
+
+
+def cache_path() -> Path:
+    """Where the measured renderer choice of this machine is cached."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "lt_env" / "renderer.json"
+
+
+def _machine_key() -> dict[str, Any]:
+    return {
+        "version": _CACHE_VERSION,
+        "machine": platform.node(),
+        "pybullet_api": int(p.getAPIVersion()),
+        "egl_plugin": egl_plugin_path(),
+    }
+
+
+def _bench_scene(client: int) -> None:
+    """A floor, a tilted plane and a 10 x 10 grid of boxes: a small warehouse-like load."""
+    def box(half: tuple[float, float, float], pos: tuple[float, float, float], orn=(0.0, 0.0, 0.0, 1.0)):
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=(0.7, 0.55, 0.4, 1.0),
+                                  physicsClientId=client)
+        p.createMultiBody(0, col, vis, pos, orn, physicsClientId=client)
+
+    box((20.0, 20.0, 0.05), (0.0, 0.0, -0.05))
+    box((2.0, 3.0, 0.02), (6.0, 0.0, 1.0), p.getQuaternionFromEuler((0.0, 1.2, 0.0)))
+    for i in range(10):
+        for j in range(10):
+            box((0.2, 0.25, 0.2), (1.5 + 0.6 * i, -3.0 + 0.6 * j, 0.2 + 0.1 * (i % 3)))
+
+
+def _time_renderer(name: str, sizes: tuple[tuple[int, int], ...], repeats: int) -> dict[str, float]:
+    client = p.connect(p.DIRECT)
+    try:
+        if name == "egl" and not load_egl(client):
+            raise RendererError("EGL renderer plugin did not load")
+        _bench_scene(client)
+        view = p.computeViewMatrix((0.0, 0.0, 1.1), (5.0, 0.0, 0.3), (0.0, 0.0, 1.0))
+        times = {}
+        for w, h in sizes:
+            proj = p.computeProjectionMatrixFOV(42.6, w / h, 0.05, 30.0)
+            runs = []
+            for i in range(repeats + 2):
+                t0 = time.perf_counter()
+                p.getCameraImage(w, h, view, proj, renderer=renderer_flag(name), shadow=0,
+                                 flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, physicsClientId=client)
+                if i >= 2:  # the first renders warm caches and (EGL) compile shaders
+                    runs.append(time.perf_counter() - t0)
+            times[f"{w}x{h}"] = float(np.median(runs))
+        return times
+    finally:
+        p.disconnect(physicsClientId=client)
+
+
+def measure_renderers(
+    sizes: tuple[tuple[int, int], ...] = _BENCH_SIZES, repeats: int = 5
+) -> dict[str, Any]:
+    """Median seconds per ``getCameraImage`` of each renderer on a test scene, in fresh DIRECT clients.
+
+    Returns ``{"tiny": {"640x480": s, ...}, "egl": {...} | None, "egl_error": str | None}``.
+    """
+    result: dict[str, Any] = {"tiny": _time_renderer("tiny", sizes, repeats), "egl": None, "egl_error": None}
+    try:
+        result["egl"] = _time_renderer("egl", sizes, repeats)
+    except (RendererError, p.error) as exc:
+        result["egl_error"] = str(exc)
+    return result
+
+
+def _choose(timings: dict[str, Any]) -> str:
+    """The faster renderer at the D435's 640x480 (the first benchmark size)."""
+    if timings.get("egl") is None:
+        return "tiny"
+    key = next(iter(timings["tiny"]))
+    return "egl" if timings["egl"][key] < timings["tiny"][key] else "tiny"
+
+
+def _read_cache(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or data.get("key") != _machine_key():
+        return None
+    if data.get("renderer") not in RENDERERS:
+        return None
+    return data
+
+
+def _write_cache(path: Path, data: dict[str, Any]) -> dict[str, Any]:
+    """Write atomically; when another process wrote a valid entry first, keep and return that one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".renderer.", suffix=".json", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=2)
+        try:
+            os.link(tmp, path)  # atomic create-if-absent: the first measurement wins
+        except FileExistsError:
+            existing = _read_cache(path)
+            if existing is not None:
+                return existing
+            os.replace(tmp, path)  # a stale or foreign entry: replace it atomically
+            tmp = ""
+        except OSError:
+            os.replace(tmp, path)  # file systems without hard links
+            tmp = ""
+    finally:
+        if tmp:
+            os.unlink(tmp)
+    return data
+
+
+def cached_choice(measure: bool = True) -> str | None:
+    """This machine's "auto" renderer from the cache, measuring and caching it first if ``measure``."""
+    path = cache_path()
+    data = _read_cache(path)
+    if data is None and measure:
+        timings = measure_renderers()
+        choice = _choose(timings)
+        log.info("renderer benchmark %s -> %s (cached in %s)", timings, choice, path)
+        data = _write_cache(path, {"key": _machine_key(), "renderer": choice, "timings": timings,
+                                   "measured_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    return None if data is None else str(data["renderer"])
+
+
+def select_renderer(client: int, preference: str = "auto") -> str:
+    """Resolve ``preference`` ("auto" | "tiny" | "egl") to "tiny" or "egl"; loads EGL into ``client``.
+
+    Call right after connecting, before creating bodies. EGL that fails to load falls back to
+    "tiny" with a logged warning.
+    """
+    if preference not in ("auto", *RENDERERS):
+        raise RendererError(f"renderer: expected 'auto', 'tiny' or 'egl', got {preference!r}")
+    choice = preference
+    if choice == "auto":
+        env = os.environ.get(ENV_VAR, "").strip().lower()
+        if env:
+            if env not in RENDERERS:
+                raise RendererError(f"{ENV_VAR}: expected 'tiny' or 'egl', got {os.environ[ENV_VAR]!r}")
+            choice = env
+        else:
+            choice = cached_choice() or "tiny"
+    if choice == "egl" and not load_egl(client):
+        return "tiny"
+    return choice

@@ -1,0 +1,176 @@
+"""An RGB-D camera modelled on the RealSense D435: one PyBullet render gives RGB, metric depth and ids.
+
+The projection is derived exactly from K (off-centre principal point included) and corrected for
+where each renderer samples its pixels, so a point projected with K lands where it is rendered.
+Depth is z along the optical axis in metres, 0 outside [min_depth, max_depth]; noise is a separate
+corrupter (:class:`~lt_env.sensors.depth_noise.D435DepthNoise`) applied to the clean render.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pybullet as p
+
+from lt_env.config import CameraConfig
+from lt_env.sensors.camera_model import (
+    _check_pose,
+    as_intrinsics,
+    projection_matrix,
+    scale_intrinsics,
+    view_matrix,
+)
+from lt_env.sensors.depth_noise import D435DepthNoise
+
+__all__ = ["DEFAULT_LIGHT", "LIGHT_KEYS", "RGBDCamera", "decode_segmentation"]
+
+_RENDERER_FLAGS = {"tiny": p.ER_TINY_RENDERER, "egl": p.ER_BULLET_HARDWARE_OPENGL}
+
+# getCameraImage lighting arguments a render may pass (TinyRenderer honours all; EGL fewer).
+LIGHT_KEYS = (
+    "lightDirection",
+    "lightColor",
+    "lightDistance",
+    "shadow",
+    "lightAmbientCoeff",
+    "lightDiffuseCoeff",
+    "lightSpecularCoeff",
+)
+_VECTOR_LIGHT_KEYS = ("lightDirection", "lightColor")
+# TinyRenderer's own defaults for a z-up world (checked to reproduce a render without light arguments).
+# Every render passes the full set, because PyBullet keeps the last light arguments given to a client.
+DEFAULT_LIGHT: dict[str, Any] = {
+    "lightDirection": [-50.0, 30.0, 100.0],
+    "lightColor": [1.0, 1.0, 1.0],
+    "lightDistance": 2.0,
+    "shadow": 0,
+    "lightAmbientCoeff": 0.6,
+    "lightDiffuseCoeff": 0.35,
+    "lightSpecularCoeff": 0.05,
+}
+
+_LINK_SHIFT = 24
+_BODY_MASK = (1 << _LINK_SHIFT) - 1
+
+
+def decode_segmentation(seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Body ids and link indices (base = -1) from a raw OBJECT_AND_LINKINDEX mask; background -> (-1, -1)."""
+    seg = np.asarray(seg)
+    if seg.dtype.kind not in "iu":
+        raise ValueError(f"seg: expected an integer segmentation buffer, got dtype {seg.dtype}")
+    seg = seg.astype(np.int64, copy=False)
+    hit = seg >= 0
+    body = np.where(hit, seg & _BODY_MASK, -1)
+    link = np.where(hit, (seg >> _LINK_SHIFT) - 1, -1)
+    return body, link
+
+
+def _light_kwargs(light: dict | None) -> dict[str, Any]:
+    kwargs = dict(DEFAULT_LIGHT)
+    if not light:
+        return kwargs
+    for key, value in light.items():
+        if key not in LIGHT_KEYS:
+            raise ValueError(f"light: unknown key {key!r} (known: {list(LIGHT_KEYS)})")
+        if key in _VECTOR_LIGHT_KEYS:
+            vec = np.asarray(value, dtype=np.float64)
+            if vec.shape != (3,) or not np.all(np.isfinite(vec)):
+                raise ValueError(f"light[{key!r}]: expected 3 finite numbers, got {value!r}")
+            kwargs[key] = vec.tolist()
+        elif key == "shadow":
+            if not isinstance(value, (bool, int, np.integer)) or int(value) not in (0, 1):
+                raise ValueError(f"light['shadow']: expected 0/1 or a bool, got {value!r}")
+            kwargs[key] = int(value)
+        else:
+            number = isinstance(value, (int, float, np.number)) and not isinstance(value, bool)
+            if not number or not math.isfinite(value):
+                raise ValueError(f"light[{key!r}]: expected a finite number, got {value!r}")
+            kwargs[key] = float(value)
+    return kwargs
+
+
+class RGBDCamera:
+    """A D435-like RGB-D camera rendering from one PyBullet client with a fixed renderer."""
+
+    def __init__(self, client: int, name: str, config: CameraConfig, renderer: str):
+        if renderer not in _RENDERER_FLAGS:
+            raise ValueError(f"renderer: expected 'tiny' or 'egl' (resolve 'auto' first), got {renderer!r}")
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"name: expected a non-empty camera name, got {name!r}")
+        if not 0.0 < config.near < config.min_depth < config.max_depth < config.far:
+            raise ValueError(
+                "config: need 0 < near < min_depth < max_depth < far, got "
+                f"{config.near}, {config.min_depth}, {config.max_depth}, {config.far}"
+            )
+        self.client = int(client)
+        self.name = name
+        self.config = config
+        self.renderer = renderer
+        self.width = int(config.width)
+        self.height = int(config.height)
+        self.frame_id = f"camera_{name}_optical_frame"
+        base_K = as_intrinsics(config.K, "CameraConfig.K")
+        self.K = scale_intrinsics(base_K, (config.base_width, config.base_height), (self.width, self.height))
+        self.K.setflags(write=False)
+        self.near = float(config.near)
+        self.far = float(config.far)
+        self._projection = projection_matrix(self.K, self.width, self.height, self.near, self.far, renderer)
+        self._flag = _RENDERER_FLAGS[renderer]
+        self.noise = D435DepthNoise(config.noise, float(self.K[0, 0]))
+        # Linearisation constants, float64: z = a / (far - b * d).
+        self._a = self.far * self.near
+        self._b = self.far - self.near
+        self._zmin = float(config.min_depth)
+        self._zmax = float(config.max_depth)
+
+    def render(
+        self, T_world_optical: np.ndarray, light: dict | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Render once: rgb (H, W, 3) uint8, depth (H, W) float32 metres (invalid 0), raw seg (H, W) int32."""
+        kwargs = _light_kwargs(light)
+        view = view_matrix(T_world_optical)
+        h, w = self.height, self.width
+        _, _, rgba, zbuf, seg = p.getCameraImage(
+            w,
+            h,
+            viewMatrix=view,
+            projectionMatrix=self._projection,
+            renderer=self._flag,
+            flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+            physicsClientId=self.client,
+            **kwargs,
+        )
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3]
+        seg = np.asarray(seg, dtype=np.int32).reshape(h, w)
+        z = np.asarray(zbuf, dtype=np.float64).reshape(h, w)
+        # z = far * near / (far - (far - near) * d), in float64 (float32 d crowds near 1 far away).
+        z *= -self._b
+        z += self.far
+        np.divide(self._a, z, out=z)
+        depth = z.astype(np.float32)
+        depth[(z < self._zmin) | (z > self._zmax)] = 0.0
+        return rgb, depth, seg
+
+    def observe(
+        self, T_world_optical: np.ndarray, rng: np.random.Generator | None, light: dict | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`render`, then the D435 noise on depth (skipped when ``rng`` is None or noise is off)."""
+        rgb, depth, seg = self.render(T_world_optical, light)
+        if rng is not None and self.noise.config.enabled:
+            depth = self.noise.apply(depth, rng)
+        return rgb, depth, seg
+
+    def info(self, T_base_optical: np.ndarray) -> dict:
+        """Camera info like ROS's CameraInfo: K, size, frame id, plumb_bob with D = 0, mount pose."""
+        T = _check_pose(T_base_optical, "T_base_optical").copy()
+        return {
+            "K": np.array(self.K),
+            "width": self.width,
+            "height": self.height,
+            "frame_id": self.frame_id,
+            "distortion_model": "plumb_bob",
+            "D": np.zeros(5),
+            "T_base_optical": T,
+        }

@@ -1,0 +1,26 @@
+"""Point-cloud segmentation: VCCS supervoxels + Verdoja et al. merging, and two baselines.
+
+``SupervoxelSegmenter(**params).segment(points, colors) -> labels`` (one int per point, -1 = none);
+colours are uint8 RGB (0..255) or floats in [0, 1].
+"""
+
+from __future__ import annotations
+
+from .baselines import PlaneClusterSegmenter, RegionGrowingSegmenter
+from .colour import ciede2000, rgb_to_lab
+from .merging import MergeResult, RegionMerger
+from .supervoxel_segmenter import SegmentationInfo, SupervoxelSegmenter
+from .vccs import VCCSResult, supervoxel_clustering
+
+__all__ = [
+    "MergeResult",
+    "PlaneClusterSegmenter",
+    "RegionGrowingSegmenter",
+    "RegionMerger",
+    "SegmentationInfo",
+    "SupervoxelSegmenter",
+    "VCCSResult",
+    "ciede2000",
+    "rgb_to_lab",
+    "supervoxel_clustering",
+]

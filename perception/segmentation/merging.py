@@ -1,0 +1,202 @@
+"""Region merging of supervoxels by colour and geometry (Verdoja, Thomas, Sugimoto 2017).
+
+Facts followed from the authors' code (fverdoja/Fast-3D-Pointcloud-Segmentation):
+
+- colour distance: CIEDE2000 of the regions' mean colours (mean over their voxels) / 137.3607, or the
+  RGB euclidean distance / 441.672943 (``rgb_color_space``);
+- geometric distance: with C the unit vector between the centroids, (|n1 x n2| + |n1.C| + |n2.C|) / 3,
+  halved when n1.C >= n2.C (a convex pair) if ``convexity_criterion``; pairs are taken (smaller id,
+  larger id);
+- combination: lambda * d_c + (1 - lambda) * d_g with a manual lambda, or the adaptive
+  lambda = mean(d_g) / (mean(d_c) + mean(d_g)) over the initial edges, or equalisation: each distance
+  mapped through the 500-bin cumulative histogram of its initial values, halved, and summed;
+- merge: the cheapest edge while its weight is below ``threshold``; the merged region (keeping the
+  smaller id) gets the mean of all its voxels as centroid, the PCA normal of its voxels flipped towards
+  the viewpoint, and the mean voxel colour; its edges are recomputed.
+
+Edges live in a heap with lazy invalidation (a version per region). A NaN distance (degenerate normal)
+counts as +inf, so such a pair is never merged.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+
+import numpy as np
+
+from .colour import LAB_RANGE, RGB_RANGE, ciede2000, rgb_to_lab
+from .vccs import plane_normal
+
+__all__ = ["MergeResult", "RegionMerger"]
+
+BINS = 500
+
+
+@dataclass
+class MergeResult:
+    """Region of each supervoxel (compact 0..R-1) plus the merge log."""
+
+    region_of: np.ndarray  # (K,) int64
+    n_regions: int
+    n_merges: int
+    lambda_used: float | None
+    merge_weights: np.ndarray  # weight of each merge, in order
+
+
+class RegionMerger:
+    """Greedy merging of adjacent supervoxels; parameters as in Table 4.3 of the thesis."""
+
+    def __init__(self, threshold: float = 0.2, rgb_color_space: bool = False,
+                 convexity_criterion: bool = False, adapt_lambda: bool = True,
+                 equalization: bool = False, lambda_: float = 0.5,
+                 viewpoint: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        if not np.isfinite(threshold) or threshold < 0:
+            raise ValueError(f"threshold must be finite and >= 0, got {threshold!r}")
+        if adapt_lambda and equalization:
+            raise ValueError("adapt_lambda and equalization are exclusive; got both True")
+        if not 0.0 <= lambda_ <= 1.0:
+            raise ValueError(f"lambda_ must lie in [0, 1], got {lambda_!r}")
+        self.threshold = float(threshold)
+        self.rgb_color_space = bool(rgb_color_space)
+        self.convexity_criterion = bool(convexity_criterion)
+        self.adapt_lambda = bool(adapt_lambda)
+        self.equalization = bool(equalization)
+        self.lambda_ = float(lambda_)
+        self.viewpoint = np.asarray(viewpoint, np.float64)
+
+    # ----------------------------------------------------------------------------------------------
+    def _colour_dist(self, i: int | np.ndarray, j: np.ndarray) -> np.ndarray:
+        if self.rgb_color_space:
+            return np.linalg.norm(self._rgb[i] - self._rgb[j], axis=-1) / RGB_RANGE
+        return ciede2000(self._lab[i], self._lab[j]) / LAB_RANGE
+
+    def _geom_dist(self, i: int | np.ndarray, j: np.ndarray) -> np.ndarray:
+        n1, n2 = self._nrm[i], self._nrm[j]
+        c = self._cen[i] - self._cen[j]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            c = c / np.linalg.norm(c, axis=-1, keepdims=True)
+            cos1 = np.sum(n1 * c, axis=-1)
+            cos2 = np.sum(n2 * c, axis=-1)
+            d = (np.linalg.norm(np.cross(n1, n2), axis=-1) + np.abs(cos1) + np.abs(cos2)) / 3.0
+        if self.convexity_criterion:
+            d = np.where(cos1 >= cos2, 0.5 * d, d)
+        return d
+
+    def _deltas(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        return self._colour_dist(lo, hi), self._geom_dist(lo, hi)
+
+    def _combine(self, dc: np.ndarray, dg: np.ndarray) -> np.ndarray:
+        if self.equalization:
+            bc = np.clip(np.floor(np.nan_to_num(dc, nan=0.0) * BINS), 0, BINS - 1).astype(np.int64)
+            bg = np.clip(np.floor(np.nan_to_num(dg, nan=0.0) * BINS), 0, BINS - 1).astype(np.int64)
+            w = self._cdf_c[bc] / 2.0 + self._cdf_g[bg] / 2.0
+            w = np.where(np.isnan(dc) | np.isnan(dg), np.inf, w)
+        else:
+            w = self._lambda * dc + (1.0 - self._lambda) * dg
+        return np.where(np.isnan(w), np.inf, w)
+
+    @staticmethod
+    def _cdf(d: np.ndarray) -> np.ndarray:
+        d = d[np.isfinite(d)]
+        if d.size == 0:
+            return np.zeros(BINS)
+        bins = np.clip(np.floor(d * BINS), 0, BINS - 1).astype(np.int64)
+        return np.cumsum(np.bincount(bins, minlength=BINS)) / d.size
+
+    # ----------------------------------------------------------------------------------------------
+    def merge(self, voxel_labels: np.ndarray, voxel_xyz: np.ndarray, voxel_rgb: np.ndarray,
+              centroid_xyz: np.ndarray, centroid_normal: np.ndarray, adjacency: np.ndarray) -> MergeResult:
+        """Merge K supervoxels given per-voxel labels (-1 = none), voxel data and (E, 2) adjacency."""
+        k = centroid_xyz.shape[0]
+        lab = voxel_labels
+        ok = lab >= 0
+        cnt = np.bincount(lab[ok], minlength=k).astype(np.float64)
+        s1 = np.zeros((k, 3))
+        np.add.at(s1, lab[ok], voxel_xyz[ok])
+        s2 = np.zeros((k, 3, 3))
+        np.add.at(s2, lab[ok], voxel_xyz[ok, :, None] * voxel_xyz[ok, None, :])
+        srgb = np.zeros((k, 3))
+        np.add.at(srgb, lab[ok], np.floor(voxel_rgb[ok]))  # voxel colours are stored as uint8 in PCL
+        self._cnt, self._s1, self._s2, self._srgb = cnt, s1, s2, srgb
+        with np.errstate(invalid="ignore", divide="ignore"):
+            self._rgb = srgb / cnt[:, None]
+        self._lab = rgb_to_lab(self._rgb)
+        self._cen = np.asarray(centroid_xyz, np.float64).copy()
+        self._nrm = np.asarray(centroid_normal, np.float64).copy()
+
+        adjacency = np.asarray(adjacency, np.int64).reshape(-1, 2)
+        adjacency = adjacency[adjacency[:, 0] != adjacency[:, 1]]
+        if adjacency.shape[0]:
+            adjacency = np.unique(np.sort(adjacency, axis=1), axis=0)
+        dc, dg = self._deltas(adjacency[:, 0], adjacency[:, 1])
+        self._lambda = self.lambda_
+        lambda_used: float | None = None
+        if self.equalization:
+            self._cdf_c, self._cdf_g = self._cdf(dc), self._cdf(dg)
+        else:
+            if self.adapt_lambda and adjacency.shape[0]:
+                mc, mg = np.nanmean(dc) if np.isfinite(dc).any() else 0.0, \
+                    np.nanmean(dg) if np.isfinite(dg).any() else 0.0
+                self._lambda = float(mg / (mc + mg)) if mc + mg > 0 else 0.5
+            lambda_used = self._lambda
+        w = self._combine(dc, dg)
+
+        nbrs: list[set[int]] = [set() for _ in range(k)]
+        for a, b in adjacency:
+            nbrs[a].add(int(b))
+            nbrs[b].add(int(a))
+        version = np.zeros(k, np.int64)
+        alive = np.ones(k, bool)
+        heap = [(float(w[e]), int(a), int(b), 0, 0) for e, (a, b) in enumerate(adjacency)]
+        heapq.heapify(heap)
+        parent = np.arange(k)
+        weights: list[float] = []
+        out = np.zeros(3)
+        while heap:
+            wt, a, b, va, vb = heap[0]
+            if not (wt < self.threshold):
+                if alive[a] and alive[b] and version[a] == va and version[b] == vb:
+                    break
+            heapq.heappop(heap)
+            if not (alive[a] and alive[b] and version[a] == va and version[b] == vb):
+                continue
+            # merge b into a (a < b keeps its id)
+            weights.append(wt)
+            alive[b] = False
+            parent[b] = a
+            version[a] += 1
+            cnt[a] += cnt[b]
+            s1[a] += s1[b]
+            s2[a] += s2[b]
+            srgb[a] += srgb[b]
+            self._rgb[a] = srgb[a] / cnt[a]
+            self._lab[a] = rgb_to_lab(self._rgb[a])
+            self._cen[a] = s1[a] / cnt[a]
+            plane_normal(cnt[a], s1[a], s2[a], self._cen[a], self.viewpoint, out)
+            self._nrm[a] = out
+            merged = (nbrs[a] | nbrs[b]) - {a, b}
+            for x in nbrs[b]:
+                nbrs[x].discard(b)
+                if x != a:
+                    nbrs[x].add(a)
+            nbrs[a] = merged
+            nbrs[b] = set()
+            if merged:
+                other = np.fromiter(merged, np.int64, len(merged))
+                dc, dg = self._deltas(np.full_like(other, a), other)
+                ws = self._combine(dc, dg)
+                for x, wx in zip(other.tolist(), ws.tolist(), strict=True):
+                    lo, hi = (a, x) if a < x else (x, a)
+                    heapq.heappush(heap, (wx, lo, hi, int(version[lo]), int(version[hi])))
+        # resolve chains and compact
+        for i in range(k):
+            r = i
+            while parent[r] != r:
+                r = parent[r]
+            parent[i] = r
+        roots, region_of = np.unique(parent, return_inverse=True)
+        return MergeResult(region_of=region_of.astype(np.int64), n_regions=int(roots.shape[0]),
+                           n_merges=len(weights), lambda_used=lambda_used,
+                           merge_weights=np.asarray(weights))

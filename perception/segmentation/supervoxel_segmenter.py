@@ -1,0 +1,148 @@
+"""The thesis's segmentation: VCCS supervoxels, then colour + geometry merging, behind one interface."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .merging import MergeResult, RegionMerger
+from .vccs import VCCSResult, supervoxel_clustering
+
+__all__ = ["SegmentationInfo", "SupervoxelSegmenter", "prepare_inputs"]
+
+
+def prepare_inputs(points: object, colors: object) -> tuple[np.ndarray, np.ndarray]:
+    """Check (N, 3) points and colours; return float32 points (NaN rows where the point or its colour
+    is not finite) and float32 colours in 0..255.
+
+    Colours are uint8 RGB (0..255) or floats in [0, 1].
+    """
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {pts.shape}")
+    if not np.issubdtype(pts.dtype, np.floating):
+        raise ValueError(f"points must be a float array, got dtype {pts.dtype}")
+    cols = np.asarray(colors)
+    if cols.ndim != 2 or cols.shape[1] != 3 or cols.shape[0] != pts.shape[0]:
+        raise ValueError(f"colors must have shape ({pts.shape[0]}, 3), got {cols.shape}")
+    p32 = np.array(pts, dtype=np.float32, order="C")
+    if cols.dtype == np.uint8:
+        return p32, cols.astype(np.float32)
+    if not np.issubdtype(cols.dtype, np.floating):
+        raise ValueError(f"colors must be uint8 (0..255) or float in [0, 1], got dtype {cols.dtype}")
+    c32 = cols.astype(np.float32)
+    bad = ~np.isfinite(c32).all(axis=1)
+    if bad.any():
+        p32[bad] = np.nan
+        c32[bad] = 0.0
+    if c32.size and (c32.min() < 0 or c32.max() > 1):
+        raise ValueError("colors as floats must lie in [0, 1] (use uint8 for 0..255)")
+    return p32, c32 * np.float32(255.0)
+
+
+def _check_positive(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if not np.isfinite(v) or v <= 0:
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return v
+
+
+def _check_nonneg(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if not np.isfinite(v) or v < 0:
+        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+    return v
+
+
+def _check_bool(name: str, value: object) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be a bool, got {value!r}")
+    return bool(value)
+
+
+@dataclass
+class SegmentationInfo:
+    """Intermediate results of one ``segment`` call."""
+
+    supervoxel_labels: np.ndarray  # (N,) supervoxel of each input point, -1 = none
+    n_supervoxels: int
+    n_segments: int
+    timings: dict[str, float] = field(default_factory=dict)  # seconds per stage
+    vccs: VCCSResult | None = None
+    merge: MergeResult | None = None
+
+
+class SupervoxelSegmenter:
+    """VCCS + Verdoja et al. merging; defaults are the thesis's best values (Tables 4.4, 4.5 var. 1).
+
+    Points should be in the camera frame (z forward) like PCL assumes: normals are flipped towards
+    ``viewpoint`` and ``use_single_camera_transform`` voxelises in (x/z, y/z, log z).
+    """
+
+    def __init__(self, voxel_resolution: float = 0.015, seed_resolution: float = 0.75,
+                 color_importance: float = 0.2, spatial_importance: float = 0.4,
+                 normal_importance: float = 1.0, threshold: float = 0.2,
+                 rgb_color_space: bool = False, convexity_criterion: bool = False,
+                 adapt_lambda: bool = True, equalization: bool = False, lambda_: float = 0.5,
+                 use_single_camera_transform: bool = False,
+                 viewpoint: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        self.voxel_resolution = _check_positive("voxel_resolution", voxel_resolution)
+        self.seed_resolution = _check_positive("seed_resolution", seed_resolution)
+        if self.seed_resolution < self.voxel_resolution:
+            raise ValueError(f"seed_resolution ({seed_resolution}) must be >= voxel_resolution "
+                             f"({voxel_resolution})")
+        self.color_importance = _check_nonneg("color_importance", color_importance)
+        self.spatial_importance = _check_nonneg("spatial_importance", spatial_importance)
+        self.normal_importance = _check_nonneg("normal_importance", normal_importance)
+        self.threshold = _check_nonneg("threshold", threshold)
+        self.rgb_color_space = _check_bool("rgb_color_space", rgb_color_space)
+        self.convexity_criterion = _check_bool("convexity_criterion", convexity_criterion)
+        self.adapt_lambda = _check_bool("adapt_lambda", adapt_lambda)
+        self.equalization = _check_bool("equalization", equalization)
+        self.use_single_camera_transform = _check_bool("use_single_camera_transform",
+                                                       use_single_camera_transform)
+        lam = _check_nonneg("lambda_", lambda_)
+        if lam > 1:
+            raise ValueError(f"lambda_ must lie in [0, 1], got {lambda_!r}")
+        vp = np.asarray(viewpoint, dtype=np.float64)
+        if vp.shape != (3,) or not np.isfinite(vp).all():
+            raise ValueError(f"viewpoint must be 3 finite numbers, got {viewpoint!r}")
+        self.viewpoint = vp
+        self.merger = RegionMerger(self.threshold, self.rgb_color_space, self.convexity_criterion,
+                                   self.adapt_lambda, self.equalization, lam, tuple(vp))
+        self.last_timings: dict[str, float] = {}
+        self.last_info: SegmentationInfo | None = None
+
+    def supervoxels(self, points: object, colors: object) -> VCCSResult:
+        """Stage 1 only: VCCS on the valid points (labels refer to the valid subset's grid)."""
+        p, c = prepare_inputs(points, colors)
+        return supervoxel_clustering(p, c, self.voxel_resolution, self.seed_resolution,
+                    self.color_importance, self.spatial_importance, self.normal_importance,
+                    self.use_single_camera_transform, self.viewpoint)
+
+    def segment(self, points: object, colors: object, return_info: bool = False
+                ) -> np.ndarray | tuple[np.ndarray, SegmentationInfo]:
+        """Label each point with a segment id (0..M-1), -1 where it belongs to no supervoxel."""
+        t0 = time.perf_counter()
+        sv = self.supervoxels(points, colors)
+        t1 = time.perf_counter()
+        k = sv.centroid_xyz.shape[0]
+        merge = self.merger.merge(sv.voxel_labels, sv.grid.xyz, sv.grid.rgb, sv.centroid_xyz,
+                                  sv.centroid_normal, sv.adjacency)
+        lut = np.append(merge.region_of, -1)  # index -1 -> -1
+        labels = lut[sv.point_labels] if k else np.full(sv.point_labels.shape[0], -1, np.int64)
+        t2 = time.perf_counter()
+        timings = dict(sv.timings)
+        timings["merging"] = t2 - t1
+        timings["total"] = t2 - t0
+        self.last_timings = timings
+        info = SegmentationInfo(supervoxel_labels=sv.point_labels, n_supervoxels=k,
+                                n_segments=merge.n_regions, timings=timings, vccs=sv, merge=merge)
+        self.last_info = info
+        return (labels, info) if return_info else labels

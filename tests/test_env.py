@@ -1,0 +1,305 @@
+"""The Gymnasium env: API checkers, determinism, bad actions, ground truth, vector envs."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import lt_env  # noqa: F401
+from lt_env.config import ConfigError
+
+SMALL = {"width": 64, "height": 48}
+
+
+def digest(obj, h=None):
+    """A hash of nested observations/infos that is equal iff every value is bit-identical."""
+    top = h is None
+    h = h or hashlib.sha256()
+    if isinstance(obj, dict):
+        for k in sorted(obj):
+            h.update(repr(k).encode())
+            digest(obj[k], h)
+    elif isinstance(obj, (list, tuple)):
+        h.update(f"seq{len(obj)}".encode())
+        for v in obj:
+            digest(v, h)
+    elif isinstance(obj, np.ndarray):
+        h.update(str(obj.dtype).encode() + str(obj.shape).encode())
+        h.update(np.ascontiguousarray(obj).tobytes())
+    elif isinstance(obj, float):
+        h.update(np.float64(obj).tobytes())
+    else:
+        h.update(repr(obj).encode())
+    return h.hexdigest() if top else h
+
+
+def rollout_digest(seed: int, steps: int, **kwargs) -> str:
+    env = gym.make("LTWarehouse-v0", **{**SMALL, **kwargs})
+    try:
+        obs, info = env.reset(seed=seed)
+        h = hashlib.sha256()
+        digest((obs, info), h)
+        rng = np.random.default_rng(1234)
+        for _ in range(steps):
+            obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+            digest((obs, r, term, trunc, info), h)
+        return h.hexdigest()
+    finally:
+        env.close()
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make("LTWarehouse-v0", **SMALL)
+    e.reset(seed=0)
+    yield e
+    e.close()
+
+
+def test_make_by_module_path():
+    e = gym.make("lt_env:LTWarehouse-v0", cameras=[])
+    try:
+        obs, _ = e.reset(seed=1)
+        assert set(obs) == {"odom"}
+    finally:
+        e.close()
+
+
+def test_gymnasium_check_env_no_warnings():
+    from gymnasium.utils.env_checker import check_env
+
+    e = gym.make("LTWarehouse-v0", render_mode="rgb_array", render_width=64, render_height=48, **SMALL)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            check_env(e.unwrapped)
+    finally:
+        e.close()
+
+
+def test_sb3_check_env_raw_and_wrapped():
+    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    from lt_env.wrappers import RLObservation
+
+    raw = gym.make("LTWarehouse-v0", **SMALL).unwrapped
+    wrapped = RLObservation(gym.make("LTWarehouse-v0", **SMALL).unwrapped, downscale=2)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            sb3_env_checker.check_env(raw)
+        # Float depth is not an image for SB3: its warnings on the raw env are expected and only about that.
+        for w in caught:
+            assert "depth" in str(w.message) or "float" in str(w.message).lower() or "image" in str(w.message)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            sb3_env_checker.check_env(wrapped)
+        obs, _ = wrapped.reset(seed=0)
+        assert obs["depth_top"].dtype == np.uint8 and obs["depth_top"].shape == (24, 32, 1)
+        assert obs["rgb_top"].shape == (24, 32, 3)
+    finally:
+        raw.close()
+        wrapped.close()
+
+
+def test_observation_layout(env):
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    for cam in ("top", "bottom"):
+        assert obs[f"rgb_{cam}"].dtype == np.uint8 and obs[f"rgb_{cam}"].shape == (48, 64, 3)
+        d = obs[f"depth_{cam}"]
+        assert d.dtype == np.float32 and d.shape == (48, 64)
+        assert np.all(np.isfinite(d)) and np.all(d >= 0)
+        assert (d > 0).mean() > 0.5, "most pixels of a warehouse view have valid depth"
+    assert obs["odom"].shape == (6,)
+    assert np.allclose(obs["odom"], 0.0)
+    # Ground truth only in info, never in the observation.
+    assert "ground_truth" not in obs and "masks" not in obs
+
+
+def test_ground_truth_format(env):
+    env.reset(seed=5)
+    gt = env.unwrapped.ground_truth()
+    assert set(gt) >= {"time", "session", "robot", "objects", "masks"}
+    assert len(gt["robot"]["pose"]) == 7
+    assert gt["session"] == 0 and gt["time"] == 0.0
+    classes = {o["class"] for o in gt["objects"]}
+    assert classes <= {"static", "semi_static", "dynamic"} and {"static", "semi_static"} <= classes
+    cats = {o["category"] for o in gt["objects"]}
+    assert {"box", "rack", "pillar", "fire_extinguisher", "trash_bin", "pallet", "forklift"} <= cats
+    ids = [o["id"] for o in gt["objects"]]
+    assert len(ids) == len(set(ids))
+    for o in gt["objects"]:
+        assert set(o) >= {"id", "class", "category", "present", "pose"} and len(o["pose"]) == 7
+    for cam in ("top", "bottom"):
+        m = gt["masks"][cam]
+        assert m.dtype == np.int32 and m.shape == (48, 64)
+        assert set(np.unique(m)) - {-1} <= set(ids)
+        assert (m >= 0).any()
+    env.step(np.zeros(3))
+    assert env.unwrapped.ground_truth()["time"] == pytest.approx(1.0 / 30.0)
+
+
+def test_camera_info(env):
+    info = env.unwrapped.camera_info("top")
+    assert info["width"] == 64 and info["height"] == 48
+    K = np.asarray(info["K"])
+    assert K.shape == (3, 3)
+    assert K[0, 0] == pytest.approx(615.256103515625 * 64 / 640)
+    assert info["frame_id"] == "camera_top_optical_frame"
+    T = np.asarray(info["T_base_optical"])
+    assert T.shape == (4, 4) and np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6)
+    # Optical z (forward) points roughly along base x, tilted down for the top camera.
+    z = T[:3, 2]
+    assert z[0] > 0.8 and z[2] < 0
+    zb = np.asarray(env.unwrapped.camera_info("bottom")["T_base_optical"])[:3, 2]
+    assert zb[0] > 0.8 and zb[2] > 0
+    with pytest.raises(ValueError, match="nope"):
+        env.unwrapped.camera_info("nope")
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        ([np.nan, 0, 0], "finite"),
+        ([0, np.inf, 0], "finite"),
+        ([0, 0], "shape"),
+        ([[0, 0, 0]], "shape"),
+        ("abc", "action"),
+    ],
+)
+def test_bad_actions_raise_and_env_stays_usable(env, action, match):
+    env.reset(seed=0)
+    before = env.unwrapped.ground_truth()["time"]
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+    assert env.unwrapped.ground_truth()["time"] == before
+    obs, *_ = env.step(np.zeros(3))
+    assert env.observation_space.contains(obs)
+
+
+def test_out_of_range_actions_are_clipped():
+    a = gym.make("LTWarehouse-v0", cameras=[], odometry_noise=False)
+    b = gym.make("LTWarehouse-v0", cameras=[], odometry_noise=False)
+    try:
+        a.reset(seed=0)
+        b.reset(seed=0)
+        for _ in range(20):
+            oa, *_ = a.step([5.0, -7.0, 3.0])
+            ob, *_ = b.step([1.0, -1.0, 1.0])
+        assert np.array_equal(oa["odom"], ob["odom"])
+    finally:
+        a.close()
+        b.close()
+
+
+def test_determinism_same_process():
+    assert rollout_digest(7, 200) == rollout_digest(7, 200)
+
+
+def test_determinism_other_process():
+    here = rollout_digest(11, 200)
+    code = (
+        "import sys; sys.path.insert(0, %r); import test_env; print(test_env.rollout_digest(11, 200))"
+        % os.path.dirname(__file__)
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
+    assert out.stdout.strip().splitlines()[-1] == here
+
+
+def test_different_seeds_give_different_layouts():
+    e = gym.make("LTWarehouse-v0", cameras=[])
+    try:
+        e.reset(seed=1)
+        a = e.unwrapped.ground_truth()["objects"]
+        e.reset(seed=2)
+        b = e.unwrapped.ground_truth()["objects"]
+        e.reset(seed=1)
+        c = e.unwrapped.ground_truth()["objects"]
+        assert [o["id"] for o in a] == [o["id"] for o in b], "ids are stable"
+        assert a != b
+        assert a == c
+    finally:
+        e.close()
+
+
+def test_several_envs_in_one_process_and_close_idempotent():
+    envs = [gym.make("LTWarehouse-v0", **SMALL) for _ in range(2)]
+    clients = {e.unwrapped.client for e in envs}
+    assert len(clients) == 2
+    for e in envs:
+        e.reset(seed=0)
+    o0, *_ = envs[0].step([1, 0, 0])
+    o1, *_ = envs[1].step([1, 0, 0])
+    assert np.array_equal(o0["rgb_top"], o1["rgb_top"])
+    envs[0].close()
+    envs[0].close()  # idempotent
+    o1, *_ = envs[1].step([1, 0, 0])  # the other env is unaffected
+    assert o1["rgb_top"].shape == (48, 64, 3)
+    envs[1].close()
+    with pytest.raises(RuntimeError, match="closed"):
+        envs[1].unwrapped.ground_truth()
+
+
+def test_async_vector_env_two_workers():
+    vec = gym.vector.AsyncVectorEnv([lambda: gym.make("LTWarehouse-v0", **SMALL)] * 2)
+    try:
+        obs, infos = vec.reset(seed=[0, 1])
+        assert obs["rgb_top"].shape == (2, 48, 64, 3)
+        for _ in range(3):
+            obs, r, term, trunc, infos = vec.step(np.zeros((2, 3), dtype=np.float32))
+        assert obs["odom"].shape == (2, 6) and r.shape == (2,)
+    finally:
+        vec.close()
+
+
+def test_kwargs_override_and_errors():
+    e = gym.make("LTWarehouse-v0", cameras=["top"], width=32, height=24, depth_noise=False, control_hz=10.0)
+    try:
+        obs, _ = e.reset(seed=0)
+        assert set(obs) == {"rgb_top", "depth_top", "odom"}
+        assert obs["depth_top"].shape == (24, 32)
+        e.step(np.zeros(3))
+        assert e.unwrapped.ground_truth()["time"] == pytest.approx(0.1)
+    finally:
+        e.close()
+    with pytest.raises(ConfigError, match="robot.max_speed"):
+        gym.make("LTWarehouse-v0", robot={"max_speed": 1.0})
+    with pytest.raises(ConfigError, match="cameras"):
+        gym.make("LTWarehouse-v0", cameras=["left"])
+    with pytest.raises(ConfigError, match="width"):
+        gym.make("LTWarehouse-v0", width=-5)
+
+
+def test_depth_noise_switch():
+    clean = gym.make("LTWarehouse-v0", cameras=["top"], depth_noise=False, **SMALL)
+    noisy = gym.make("LTWarehouse-v0", cameras=["top"], depth_noise=True, **SMALL)
+    try:
+        dc = clean.reset(seed=0)[0]["depth_top"]
+        dn = noisy.reset(seed=0)[0]["depth_top"]
+        both = (dc > 0) & (dn > 0)
+        assert both.mean() > 0.3
+        assert not np.array_equal(dc, dn)
+        assert np.abs(dc[both] - dn[both]).max() < 0.5
+    finally:
+        clean.close()
+        noisy.close()
+
+
+def test_render_modes():
+    e = gym.make("LTWarehouse-v0", render_mode="rgb_array", cameras=[], render_width=80, render_height=60)
+    try:
+        e.reset(seed=0)
+        img = e.render()
+        assert img.shape == (60, 80, 3) and img.dtype == np.uint8 and img.std() > 1
+    finally:
+        e.close()
+    if not os.environ.get("DISPLAY"):
+        with pytest.raises(RuntimeError, match="display"):
+            gym.make("LTWarehouse-v0", render_mode="human")
