@@ -56,8 +56,10 @@ class DepthNoiseConfig:
     """D435-like depth noise: axial sigma(z) = z^2 * subpixel / (f * baseline), quantisation, edge dropout."""
 
     enabled: bool = True
-    subpixel: float = 0.08  # px, stereo matching RMS subpixel error
+    subpixel: float = 0.1  # px, stereo matching RMS subpixel error
     baseline: float = 0.050  # m, D435 stereo baseline
+    stereo_hfov_deg: float = 87.0  # deg, horizontal FOV of the D435 depth imagers (sets f in the formula)
+    stereo_width: int = 640  # px, width the stereo matcher runs at; smaller renders are views of that stream
     depth_unit: float = 0.001  # m, quantisation step of the reported depth (D435 z16 unit)
     edge_dropout: float = 0.5  # probability of dropping a pixel on a depth discontinuity
     edge_threshold: float = 0.05  # relative depth jump that counts as a discontinuity
@@ -279,6 +281,12 @@ def validate(cfg: EnvConfig) -> None:
             "config key 'camera': need near < min_depth < max_depth < far, got "
             f"{cfg.camera.near}, {cfg.camera.min_depth}, {cfg.camera.max_depth}, {cfg.camera.far}"
         )
+    if not 0.0 < cfg.camera.noise.stereo_hfov_deg < 180.0:
+        raise ConfigError(
+            f"config key 'camera.noise.stereo_hfov_deg': must be in (0, 180), got {cfg.camera.noise.stereo_hfov_deg!r}"
+        )
+    if cfg.camera.noise.stereo_width <= 0:
+        raise ConfigError(f"config key 'camera.noise.stereo_width': must be > 0, got {cfg.camera.noise.stereo_width!r}")
     names = [m.name for m in cfg.mounts]
     for cam in cfg.cameras:
         if cam not in names:

@@ -19,7 +19,6 @@ from lt_env.config import EnvConfig, make_config
 from lt_env.robot.base import OmniBase
 from lt_env.robot.odometry import WheelOdometry
 from lt_env.scenario import load_scenario
-from lt_env.sensors.depth_noise import D435DepthNoise
 from lt_env.sensors.renderer import select_renderer
 from lt_env.sensors.rgbd_camera import RGBDCamera
 from lt_env.task import ExplorationTask
@@ -33,6 +32,10 @@ _ODOM_LIMIT = 1.0e4  # m or m/s: finite Box bounds on odometry, far beyond any w
 _NON_COLLIDING = ("floor", "floor_line")
 
 
+def _has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 class LTWarehouseEnv(gym.Env):
     """Gymnasium env of a long-term SLAM warehouse.
 
@@ -42,11 +45,12 @@ class LTWarehouseEnv(gym.Env):
     a wrong shape raise ``ValueError``. Ground truth is only in ``info`` and :meth:`ground_truth`.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
+    # "human" (the PyBullet GUI) is offered only where a display exists; asked for without one it fails clearly.
+    metadata = {"render_modes": ["rgb_array", *(["human"] if _has_display() else [])], "render_fps": 30}
 
     def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **kwargs: Any):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if render_mode not in (None, "rgb_array", "human"):
+            raise ValueError(f"render_mode must be 'rgb_array', 'human' or None, got {render_mode!r}")
         self.config = cfg = make_config(config, **kwargs)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": cfg.control_hz}
@@ -58,14 +62,14 @@ class LTWarehouseEnv(gym.Env):
         p.setPhysicsEngineParameter(fixedTimeStep=1.0 / cfg.physics_hz, physicsClientId=c)
 
         # The EGL plugin must be loaded before any body exists, so the renderer is chosen first.
-        self.renderer = select_renderer(c, cfg.renderer) if cfg.cameras else "none"
+        size = (cfg.camera.width, cfg.camera.height)
+        self.renderer = select_renderer(c, cfg.renderer, size=size) if cfg.cameras else "none"
         self.world = World(c, self.scenario)
         self.world.build()
         self.robot = OmniBase(c, cfg.robot, cfg.mounts)
         self.odometry = WheelOdometry(cfg.odometry, cfg.robot)
         self.task = ExplorationTask(cfg.task)
         self.cameras = {name: RGBDCamera(c, name, cfg.camera, self.renderer) for name in cfg.cameras}
-        self._noise = {name: D435DepthNoise(cfg.camera.noise, float(cam.K[0, 0])) for name, cam in self.cameras.items()}
         self._optical = {name: f"camera_{name}_optical_frame" for name in self.cameras}
         self._substeps = int(round(cfg.physics_hz / cfg.control_hz))
         self._dt = 1.0 / cfg.control_hz
@@ -154,11 +158,17 @@ class LTWarehouseEnv(gym.Env):
     def ground_truth(self) -> dict:
         """Ground truth for evaluation only: time, session, robot pose (map frame), objects, masks."""
         self._require_open()
+        gt = self._ground_truth()
+        gt["objects"] = [dict(o) for o in self._objects]
+        return gt
+
+    def _ground_truth(self) -> dict:
+        # For info: the object entries are shared between steps (treat as read-only); ground_truth() copies.
         return {
             "time": self._time,
             "session": self._session,
             "robot": {"pose": self.robot.pose().tolist()},
-            "objects": [dict(o) for o in self._objects],
+            "objects": list(self._objects),
             "masks": dict(self._masks),
         }
 
@@ -177,7 +187,7 @@ class LTWarehouseEnv(gym.Env):
     # ------------------------------------------------------------------ internals
     def _connect(self, render_mode: str | None) -> int:
         if render_mode == "human":
-            if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+            if not _has_display():
                 raise RuntimeError("render_mode='human' opens the PyBullet GUI and needs a display; DISPLAY is not set")
             return p.connect(p.GUI)
         return p.connect(p.DIRECT)
@@ -202,9 +212,9 @@ class LTWarehouseEnv(gym.Env):
         obs: dict[str, np.ndarray] = {}
         self._masks = {}
         for name, cam in self.cameras.items():
-            rgb, depth, seg = cam.render(self.robot.T_world_link(self._optical[name]))
+            rgb, depth, seg = cam.observe(self.robot.T_world_link(self._optical[name]), self._rngs[f"noise_{name}"])
             obs[f"rgb_{name}"] = rgb
-            obs[f"depth_{name}"] = self._noise[name].apply(depth, self._rngs[f"noise_{name}"])
+            obs[f"depth_{name}"] = depth
             self._masks[name] = self.world.mask_to_ids(seg)
         obs["odom"] = np.clip(self._odom, -_ODOM_LIMIT, _ODOM_LIMIT)
         self._last_obs = obs
@@ -225,5 +235,5 @@ class LTWarehouseEnv(gym.Env):
             "collision": bool(self._collisions),
             "collision_ids": list(self._collisions),
             "reward_terms": reward_terms,
-            "ground_truth": self.ground_truth(),
+            "ground_truth": self._ground_truth(),
         }

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from lt_env.paths import asset_path
@@ -256,16 +257,12 @@ class _Parser:
         raise ScenarioError(self.path, key, value, problem)
 
     def parse_fields(self, cls: type, data: Any, path: str, skip: set[str] = frozenset()) -> dict[str, Any]:
+        """Checked constructor arguments of dataclass ``cls`` from mapping ``data`` found at ``path``."""
         if not isinstance(data, dict):
             self.fail(path or "<root>", data, "expected a mapping")
         hints = typing.get_type_hints(cls)
-        renames = _RENAMES.get(cls, {})
-        by_key = {renames.get(f.name, f.name): f for f in dataclasses.fields(cls)}
-        for f in dataclasses.fields(cls):
-            for k, v in renames.items():
-                if v == f.name:
-                    by_key[k] = f
-                    by_key.pop(f.name, None)
+        yaml_key = {field_name: key for key, field_name in _RENAMES.get(cls, {}).items()}
+        by_key = {yaml_key.get(f.name, f.name): f for f in dataclasses.fields(cls)}
         known = sorted(k for k, f in by_key.items() if f.name not in skip)
         out: dict[str, Any] = {}
         for key, value in data.items():
@@ -282,6 +279,7 @@ class _Parser:
         return out
 
     def convert(self, value: Any, tp: Any, path: str) -> Any:
+        """``value`` checked against (and converted to) type ``tp``."""
         origin = typing.get_origin(tp)
         if tp is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -309,7 +307,8 @@ class _Parser:
                 return tuple(self.convert(v, args[0], f"{path}[{i}]") for i, v in enumerate(value))
             if len(value) != len(args):
                 self.fail(path, value, f"expected a list of {len(args)} values")
-            return tuple(self.convert(v, a, f"{path}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+            pairs = enumerate(zip(value, args, strict=True))
+            return tuple(self.convert(v, a, f"{path}[{i}]") for i, (v, a) in pairs)
         if origin in (typing.Union, types.UnionType):  # only ``X | None`` is used
             args = [a for a in typing.get_args(tp) if a is not type(None)]
             return None if value is None else self.convert(value, args[0], path)
@@ -347,8 +346,13 @@ class _Validator:
     def inside(self, key: str, value: Any, corners: Any, margin: float = 0.0) -> None:
         xmin, ymin, xmax, ymax = self.s.bounds
         for x, y in corners:
-            if not (xmin + margin - 1e-9 <= x <= xmax - margin + 1e-9 and ymin + margin - 1e-9 <= y <= ymax - margin + 1e-9):
-                self.fail(key, value, f"object reaches ({x:.3f}, {y:.3f}), outside the building {self.s.bounds}")
+            if not (
+                xmin + margin - 1e-9 <= x <= xmax - margin + 1e-9
+                and ymin + margin - 1e-9 <= y <= ymax - margin + 1e-9
+            ):
+                self.fail(
+                    key, value, f"object reaches ({x:.3f}, {y:.3f}), outside the building {self.s.bounds}"
+                )
 
     def run(self) -> None:
         s = self.s
@@ -371,7 +375,9 @@ class _Validator:
             if r.height > b.wall_height:
                 self.fail(f"{k}.height", r.height, f"higher than the walls ({b.wall_height} m)")
             if r.clear_height <= 0:
-                self.fail(f"{k}.levels", r.levels, f"no free height between boards (spacing {r.spacing:.3f} m)")
+                self.fail(
+                    f"{k}.levels", r.levels, f"no free height between boards (spacing {r.spacing:.3f} m)"
+                )
             if r.slot_width <= 0 or 2 * r.upright >= r.depth:
                 self.fail(f"{k}.upright", r.upright, "uprights leave no room for slots")
 
@@ -409,9 +415,11 @@ class _Validator:
                 sx, sy, sz = v.size
                 if sx > r.slot_width or sy > r.depth or sz > r.clear_height:
                     self.fail(
-                        f"{k}.size", list(v.size),
+                        f"{k}.size",
+                        list(v.size),
                         f"does not fit a slot of racks[{i}] "
-                        f"(width {r.slot_width:.3f}, depth {r.depth:.3f}, clear height {r.clear_height:.3f} m)",
+                        f"(width {r.slot_width:.3f}, depth {r.depth:.3f}, "
+                        f"clear height {r.clear_height:.3f} m)",
                     )
         ra = s.randomisation
         for name in ("box_fill", "slot_shift", "pallet_fill"):
@@ -422,25 +430,56 @@ class _Validator:
         self.placement()
 
     def placement(self) -> None:
-        """Every object lies inside the building; the spawn pose is clear of all objects."""
+        """Objects lie inside the building without overlapping; the spawn pose is clear of all objects."""
         from lt_env.world.layout import world_footprint, world_spec
 
         spec = world_spec(self.s)
-        for o in spec.objects:
-            if o.category in ("floor", "wall", "box", "floor_line"):
-                continue  # floor/walls frame the hall; boxes live in slots; lines were checked per point
-            self.inside(o.key, _lookup(self.s, o.key), world_footprint(o))
+        solid = [o for o in spec.objects if o.category not in ("floor", "wall", "ceiling", "box", "floor_line")]
+        polys = [world_footprint(o) for o in solid]
+        for o, poly in zip(solid, polys, strict=True):
+            self.inside(o.key, _lookup(self.s, o.key), poly)
+        lo = np.array([q.min(axis=0) for q in polys])
+        hi = np.array([q.max(axis=0) for q in polys])
+        for i, j in zip(
+            *np.nonzero(np.triu(np.all((lo[:, None] < hi[None]) & (lo[None] < hi[:, None]), -1), 1)),
+            strict=True,
+        ):
+            depth = _penetration(polys[i], polys[j])
+            if depth > _OVERLAP_TOL:
+                a, b = solid[i], solid[j]
+                self.fail(
+                    b.key,
+                    _lookup(self.s, b.key),
+                    f"{b.name} overlaps {a.name} (from '{a.key}') by {depth:.3f} m",
+                )
         sx, sy = self.s.spawn_pose.x, self.s.spawn_pose.y
         for o in spec.objects:
-            if o.category in ("floor", "floor_line", "box"):
+            if o.category in ("floor", "floor_line", "ceiling", "box"):
                 continue
             d = _point_polygon_distance((sx, sy), world_footprint(o))
             if d < _SPAWN_CLEARANCE:
-                self.fail("spawn", dataclasses.asdict(self.s.spawn_pose),
-                          f"robot would start {d:.2f} m from {o.name} (need {_SPAWN_CLEARANCE} m clearance)")
+                self.fail(
+                    "spawn",
+                    dataclasses.asdict(self.s.spawn_pose),
+                    f"robot would start {d:.2f} m from {o.name} (need {_SPAWN_CLEARANCE} m clearance)",
+                )
 
 
 _SPAWN_CLEARANCE = 0.35  # m, robot radius (0.30) plus a margin
+_OVERLAP_TOL = 0.005  # m, footprints may touch (back-to-back racks) but not interpenetrate
+
+
+def _penetration(P: np.ndarray, Q: np.ndarray) -> float:
+    """Overlap depth of two convex polygons by the separating-axis test (<= 0: apart or touching)."""
+    depth = np.inf
+    for poly in (P, Q):
+        edges = np.roll(poly, -1, axis=0) - poly
+        axes = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
+        axes /= np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), 1e-12)
+        p, q = P @ axes.T, Q @ axes.T
+        overlap = np.minimum(p.max(axis=0), q.max(axis=0)) - np.maximum(p.min(axis=0), q.min(axis=0))
+        depth = min(depth, float(overlap.min()))
+    return depth
 
 
 def _lookup(obj: Any, key: str) -> Any:
@@ -457,8 +496,6 @@ def _lookup(obj: Any, key: str) -> Any:
 
 def _point_polygon_distance(pt: tuple[float, float], poly: Any) -> float:
     """Distance from a point to a convex polygon (0 inside)."""
-    import numpy as np
-
     P = np.asarray(poly, dtype=np.float64)
     q = np.asarray(pt, dtype=np.float64)
     a, b = P, np.roll(P, -1, axis=0)

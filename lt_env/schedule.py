@@ -2,7 +2,7 @@
 
 The world at the start of session ``k`` is a pure function of (records, slots, schedule, seed, k): every
 session's draws come from ``SeedSequence(seed, spawn_key=(k, entry))``, so jumping to session 5 equals
-walking 0..4 in turn, and adding an entry does not change the other entries' draws. Poses are
+walking 0..4 in turn, and an entry's draws do not depend on what the other entries drew. Poses are
 ``(x, y, z, qx, qy, qz, qw)`` in the world frame (PyBullet order). Change kinds follow ChangeSim:
 remove -> ``missing``, appear -> ``new``, move / swap -> ``moved``, replace -> ``replaced`` (two records:
 the hidden object with ``pose_after=None`` and the spare with ``pose_before=None``, linked by ``partner``).
@@ -23,33 +23,10 @@ import yaml
 from lt_env.paths import asset_path
 
 __all__ = [
-    "ACTIONS",
-    "PATTERNS",
-    "Change",
-    "ChangeQueue",
-    "DeclError",
-    "Destination",
-    "Entry",
-    "ObjectRecord",
-    "ObjectState",
-    "Reader",
-    "Schedule",
-    "ScheduleError",
-    "Selector",
-    "SlotRecord",
-    "Timeline",
-    "Trigger",
-    "apply",
-    "changes_for_session",
-    "due_changes",
-    "initial_state",
-    "load_schedule",
-    "load_yaml_source",
-    "parse_schedule",
-    "round_half_up",
-    "session_table",
-    "state_at",
-    "state_at_session",
+    "ACTIONS", "PATTERNS", "Change", "ChangeQueue", "DeclError", "Destination", "Entry", "ObjectRecord",
+    "ObjectState", "Reader", "Schedule", "ScheduleError", "Selector", "SlotRecord", "Timeline", "Trigger",
+    "apply", "changes_for_session", "due_changes", "initial_state", "load_schedule", "load_yaml_source",
+    "parse_schedule", "round_half_up", "session_table", "state_at", "state_at_session",
 ]
 
 Pose = tuple[float, float, float, float, float, float, float]
@@ -175,7 +152,11 @@ class ScheduleError(DeclError):
 
 @dataclass(frozen=True)
 class ObjectRecord:
-    """A world object the schedule may change; ``slot`` is its home shelf slot (a :class:`SlotRecord` id)."""
+    """A world object the schedule may change; ``slot`` is its home shelf slot (a :class:`SlotRecord` id).
+
+    An object put into a slot keeps its placement relative to the slot: ``slot_offset`` (its pose in
+    the slot's frame) if given, else the offset of ``home_pose`` from its home slot, else none.
+    """
 
     id: int
     cls: str  # "static" | "semi_static" | "dynamic"
@@ -187,6 +168,7 @@ class ObjectRecord:
     area: str | None = None
     home_pose: Pose = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
     variant: str | None = None
+    slot_offset: Pose | None = None  # pose in a slot's frame, e.g. (0, 0, half height, 0, 0, 0, 1)
 
 
 @dataclass
@@ -447,6 +429,7 @@ def _entry(
 ) -> Entry:
     path = f"changes[{i}]"
     d = rd.mapping(data, path)
+    rd.string(d.get("description", ""), f"{path}.description")
     if ("action" in d) == ("pattern" in d):
         rd.fail(path, data, "give exactly one of 'action' or 'pattern'")
     out_of_view = rd.boolean(d.get("out_of_view", True), f"{path}.out_of_view")
@@ -518,10 +501,12 @@ def load_schedule(
     records: Sequence[ObjectRecord],
     slots: Sequence[SlotRecord] = (),
     base_dir: str | os.PathLike | None = None,
+    source: str | os.PathLike | None = None,
 ) -> Schedule:
-    """Load a schedule from a mapping (scenario section) or a YAML file (a path or a name in schedules/)."""
+    """Load a schedule from a mapping (a scenario section; ``source`` names it in errors) or a YAML file
+    (a path, or a name looked up in ``base_dir`` and then ``assets/scenarios/schedules/``)."""
     if spec is None or isinstance(spec, Mapping):
-        return parse_schedule(spec, records, slots, source="<scenario schedule>" if spec else "<none>")
+        return parse_schedule(spec, records, slots, source=source or "<scenario schedule>")
     search = [Path(base_dir)] if base_dir is not None else []
     search.append(asset_path("scenarios/schedules"))
     data, path = load_yaml_source(spec, search, ScheduleError)
@@ -615,10 +600,16 @@ class _Planner:
     def place(self, oid: int, slot: SlotRecord) -> Pose:
         """Pose of object ``oid`` in ``slot``, keeping its placement relative to its home slot."""
         r = self.tl.records[oid]
+        if r.slot_offset is not None:
+            return _compose(slot.pose, r.slot_offset)
         home = self.tl.slots.get(r.slot) if r.slot is not None else None
         if home is None:
             return slot.pose
         return _compose(slot.pose, _compose(_inverse(home.pose), r.home_pose))
+
+    def pose_in(self, oid: int, slot: int | None, pose: Pose) -> Pose:
+        """Pose of ``oid`` placed where ``pose`` / ``slot`` are: via the slot when it is known."""
+        return self.place(oid, self.tl.slots[slot]) if slot in self.tl.slots else pose
 
     def pick(self, e: Entry, cands: list[int], ok: Callable[[int], bool],
              rng: np.random.Generator) -> list[int]:
@@ -669,8 +660,8 @@ class _Planner:
         elif e.action == "swap":
             for a, b in zip(chosen[0::2], chosen[1::2], strict=False):
                 pa, sa, pb, sb = st[a].pose, st[a].slot, st[b].pose, st[b].slot
-                self.emit(e, a, "moved", pb, sb, partner=b)
-                self.emit(e, b, "moved", pa, sa, partner=a, new_group=False)
+                self.emit(e, a, "moved", self.pose_in(a, sb, pb), sb, partner=b)
+                self.emit(e, b, "moved", self.pose_in(b, sa, pa), sa, partner=a, new_group=False)
         else:
             used: set[int] = set()
             for i in chosen:
@@ -683,7 +674,7 @@ class _Planner:
                 j = sorted(pool)[int(rng.integers(len(pool)))]
                 used.add(j)
                 slot = st[i].slot
-                pose = self.place(j, self.tl.slots[slot]) if slot in self.tl.slots else st[i].pose
+                pose = self.pose_in(j, slot, st[i].pose)
                 self.emit(e, i, "replaced", None, None, partner=j)
                 self.emit(e, j, "replaced", pose, slot, partner=i, new_group=False)
 

@@ -35,7 +35,7 @@ def depth_image(depth: np.ndarray, max_depth: float = 10.0) -> np.ndarray:
 def mask_image(mask: np.ndarray) -> np.ndarray:
     """Instance ids (-1 = none) -> uint8 RGB, a stable pseudo-random colour per id."""
     ids = mask.astype(np.int64)
-    h = (ids * 2654435761) & 0xFFFFFF
+    h = ((ids + 1) * 2654435761) & 0xFFFFFF
     rgb = np.stack([(h >> 16) & 255, (h >> 8) & 255, h & 255], axis=-1).astype(np.uint8)
     rgb[ids < 0] = 0
     return rgb
@@ -63,7 +63,7 @@ def top_down_map(
     order = {"floor": 0, "floor_line": 1}
     seen = set()
     for fp in sorted(footprints, key=lambda f: order.get(f["category"], 2)):
-        if not fp.get("present", True):
+        if not fp.get("present", True) or fp["category"] == "ceiling":
             continue
         cat = fp["category"]
         edge = (highlight or {}).get(fp["id"])

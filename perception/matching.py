@@ -1,15 +1,26 @@
-"""Exact k-nearest-neighbour search of VFH descriptors under the chi-square distance, and thresholded matching.
+"""Exact k-nearest-neighbour search of VFH descriptors under the chi-square distance; thresholded matching.
 
-Distance (as FLANN's ``ChiSquareDistance``): ``chi2(a, b) = sum over bins with a + b > 0 of (a - b)^2 / (a + b)``,
-summed in float64 in bin order. Descriptors must be finite and non-negative (histograms).
+Distance (as FLANN's ``ChiSquareDistance``):
+``chi2(a, b) = sum over bins with a + b > 0 of (a - b)^2 / (a + b)``, summed in float64 in bin order.
+Descriptors must be finite and non-negative (histograms).
 
-Search is exact, not approximate: a kd-tree over *block sums* (sums of ``block_size`` consecutive bins) is
-searched branch-and-bound. For non-negative vectors, by the Cauchy-Schwarz (Sedrakyan) inequality,
-``chi2(a, b) >= sum over blocks B of (A_B - B_B)^2 / (A_B + B_B)`` with A_B, B_B the block sums, and over
-a node's box of block sums the bound is taken at the clamped value; a node is skipped only when its bound
-exceeds the current k-th best distance. Leaf candidates get the full distance with early termination
-once the running sum exceeds the k-th best. Results equal a brute-force sort by (distance, stored row):
-ties are broken by the lower stored row (the order of ``descriptors`` given to :class:`VFHIndex`).
+The search is exact (not FLANN's approximate kd-tree). It prunes with two lower bounds, both valid for
+non-negative vectors:
+
+* block sums: with A_B, B_B the sums of ``block_size`` consecutive bins,
+  ``chi2(a, b) >= sum_B (A_B - B_B)^2 / (A_B + B_B)`` (Sedrakyan / Cauchy-Schwarz), and over a group's box
+  of block sums the bound is taken at the clamped (nearest) value;
+* triangle inequality: ``sqrt(chi2)`` is a metric (the square root of the triangular discrimination,
+  Le Cam), so on block sums ``chi2 >= (d(q, c) - d(c, x))^2`` for a group centroid c (per point, O(1)), and
+  ``>= (d(q, c) - radius)^2`` for the whole group.
+
+Stored descriptors are grouped by the leaves of a 2-means tree over block sums. Per query, the group of
+nearest centroid is scanned first, then the others in storage order, each skipped when its ball or box
+bound exceeds the current k-th best distance; in a group, points are skipped by their O(1) centroid bound
+or their block-sum bound, and the rest get the full distance, stopped once the running sum exceeds the
+k-th best. Worst case (no structure, e.g. uniform random data) it degrades to a brute force that is still
+exact and about 4-14x faster than plain numpy. Results equal a brute-force sort by (distance, stored
+row): ties are broken by the lower stored row (the order of ``descriptors`` given to :class:`VFHIndex`).
 """
 
 from __future__ import annotations
@@ -77,8 +88,8 @@ def _block_sums(X, bounds):  # pragma: no cover - compiled
     return S
 
 
-# The bounds below only prune, so they may be computed with fastmath (reordered, vectorised sums): the
-# pruning test allows _REL_SLACK for the rounding. The distance itself is summed strictly in bin order.
+# The bounds only prune, so they may use fastmath (reordered, vectorised sums): the pruning test allows
+# _REL_SLACK for their rounding. The distance itself is summed strictly in bin order, in float64.
 @njit(cache=True, nogil=True, fastmath=True)
 def _box_bound(sq, lo, hi, node):  # pragma: no cover - compiled
     lb = 0.0
@@ -99,19 +110,57 @@ def _row_chi2(sq, M, row):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _search(Q, Xp, Sp, perm, bounds, lo, hi, cen, radius, pdist, start, end, k, out_rows, out_dist):  # pragma: no cover
+def _scan(qd, sq, Xp, Sp, perm, bounds, pdist, dc, begin, end, best_d, best_r):  # pragma: no cover
+    k = best_d.size
+    nb = bounds.size - 1
+    full = 0
+    for p in range(begin, end):
+        thr = best_d[k - 1]
+        lim = thr * (1.0 + _REL_SLACK) + _ABS_SLACK
+        piv = dc - pdist[p]
+        if piv * piv > lim:  # triangle inequality around the group centroid
+            continue
+        if _row_chi2(sq, Sp, p) > lim:  # the point's own block-sum bound: nb terms instead of D
+            continue
+        full += 1
+        acc = 0.0
+        pruned = False
+        for b in range(nb):
+            for j in range(bounds[b], bounds[b + 1]):
+                a = qd[j]
+                x = np.float64(Xp[p, j])
+                t = a + x
+                if t > 0.0:
+                    acc += (a - x) * (a - x) / t
+            if acc > thr:  # partial sums only grow: this point cannot enter the k best
+                pruned = True
+                break
+        if pruned:
+            continue
+        r = perm[p]
+        if acc < thr or r < best_r[k - 1]:
+            pos = k - 1
+            while pos > 0 and (best_d[pos - 1] > acc or (best_d[pos - 1] == acc and best_r[pos - 1] > r)):
+                best_d[pos] = best_d[pos - 1]
+                best_r[pos] = best_r[pos - 1]
+                pos -= 1
+            best_d[pos] = acc
+            best_r[pos] = r
+    return full
+
+
+@njit(cache=True, nogil=True)
+def _search(Q, Xp, Sp, perm, bounds, pdist, glo, ghi, gcen, grad, gstart, gend, k, out_rows, out_dist):
     nb = bounds.size - 1
     d = Q.shape[1]
-    ng = start.size
+    ng = gstart.size
     qd = np.empty(d)
     sq = np.empty(nb)
     best_d = np.empty(k)
     best_r = np.empty(k, np.int64)
-    gkey = np.empty(ng)
-    glb = np.empty(ng)
     gdc = np.empty(ng)
     big = perm.size + 1
-    evaluated = 0
+    full = 0
     for qi in range(Q.shape[0]):
         for j in range(d):
             qd[j] = Q[qi, j]
@@ -124,47 +173,19 @@ def _search(Q, Xp, Sp, perm, bounds, lo, hi, cen, radius, pdist, start, end, k, 
             best_d[t] = np.inf
             best_r[t] = big
         for g in range(ng):
-            dc = np.sqrt(_row_chi2(sq, cen, g))
-            gdc[g] = dc
-            ball = dc - radius[g]
-            glb[g] = max(_box_bound(sq, lo, hi, g), ball * ball if ball > 0.0 else 0.0)
-            gkey[g] = dc
-        for g in np.argsort(gkey):
-            if glb[g] > best_d[k - 1] * (1.0 + _REL_SLACK) + _ABS_SLACK:
+            gdc[g] = np.sqrt(_row_chi2(sq, gcen, g))
+        first = np.argmin(gdc)  # the group of nearest centroid first sets a tight k-th best; then in order
+        for step in range(ng + 1):
+            g = first if step == 0 else step - 1
+            if step > 0 and g == first:
                 continue
-            dc = gdc[g]
-            for p in range(start[g], end[g]):
-                thr = best_d[k - 1]
-                lim = thr * (1.0 + _REL_SLACK) + _ABS_SLACK
-                piv = dc - pdist[p]  # triangle inequality of sqrt(chi2) around the group centroid
-                if piv * piv > lim:
-                    continue
-                if _row_chi2(sq, Sp, p) > lim:  # the point's own block-sum bound: nb terms instead of D
-                    continue
-                pruned = False
-                evaluated += 1
-                acc = 0.0
-                for b in range(nb):
-                    for j in range(bounds[b], bounds[b + 1]):
-                        a = qd[j]
-                        x = np.float64(Xp[p, j])
-                        t = a + x
-                        if t > 0.0:
-                            acc += (a - x) * (a - x) / t
-                    if acc > thr:
-                        pruned = True
-                        break
-                if pruned:
-                    continue
-                r = perm[p]
-                if acc < thr or r < best_r[k - 1]:
-                    pos = k - 1
-                    while pos > 0 and (best_d[pos - 1] > acc or (best_d[pos - 1] == acc and best_r[pos - 1] > r)):
-                        best_d[pos] = best_d[pos - 1]
-                        best_r[pos] = best_r[pos - 1]
-                        pos -= 1
-                    best_d[pos] = acc
-                    best_r[pos] = r
+            lim = best_d[k - 1] * (1.0 + _REL_SLACK) + _ABS_SLACK
+            ball = gdc[g] - grad[g]
+            if ball > 0.0 and ball * ball > lim:  # the group's ball, then its box of block sums
+                continue
+            if _box_bound(sq, glo, ghi, g) > lim:
+                continue
+            full += _scan(qd, sq, Xp, Sp, perm, bounds, pdist, gdc[g], gstart[g], gend[g], best_d, best_r)
         for t in range(k):
             if best_r[t] == big:
                 out_rows[qi, t] = -1
@@ -172,7 +193,12 @@ def _search(Q, Xp, Sp, perm, bounds, lo, hi, cen, radius, pdist, start, end, k, 
             else:
                 out_rows[qi, t] = best_r[t]
                 out_dist[qi, t] = best_d[t]
-    return evaluated
+    return full
+
+
+def _chi2_to(S: np.ndarray, c: np.ndarray) -> np.ndarray:
+    t = S + c
+    return np.divide((S - c) ** 2, t, out=np.zeros_like(t), where=t > 0).sum(axis=1)
 
 
 class VFHIndex:
@@ -181,104 +207,91 @@ class VFHIndex:
     Args:
         descriptors: (N, D) finite non-negative values (stored as float32, as PCL's VFHSignature308).
         ids: (N,) non-negative integer ids returned for the stored rows (need not be unique).
-        block_size: bins per block of the pruning bound; leaf_size: points per kd-tree leaf.
+        block_size: bins per block of the pruning bounds.
+        leaf_size: most descriptors per group (a leaf of the 2-means tree).
     """
 
-    def __init__(self, descriptors: np.ndarray, ids: np.ndarray, *, block_size: int = 4, leaf_size: int = 32):
+    def __init__(
+        self,
+        descriptors: np.ndarray,
+        ids: np.ndarray,
+        *,
+        block_size: int = 8,
+        leaf_size: int = 64,
+    ):
         X = _check_descriptors(descriptors, "descriptors")
         id_arr = np.asarray(ids)
         if id_arr.shape != (X.shape[0],) or not (np.issubdtype(id_arr.dtype, np.integer) or id_arr.size == 0):
-            raise ValueError(f"ids must be an integer array of shape ({X.shape[0]},), got {id_arr.dtype} {id_arr.shape}")
+            raise ValueError(
+                f"ids must be an integer array of shape ({X.shape[0]},), got {id_arr.dtype} {id_arr.shape}"
+            )
         if id_arr.size and id_arr.min() < 0:
             raise ValueError(f"ids must be non-negative (-1 means 'no match'), got min {id_arr.min()}")
-        if not isinstance(block_size, int | np.integer) or block_size < 1:
-            raise ValueError(f"block_size must be a positive integer, got {block_size}")
-        if not isinstance(leaf_size, int | np.integer) or leaf_size < 1:
-            raise ValueError(f"leaf_size must be a positive integer, got {leaf_size}")
+        for name, v in (("block_size", block_size), ("leaf_size", leaf_size)):
+            if not isinstance(v, int | np.integer) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
         self.dim = int(X.shape[1])
         self.ids = id_arr.astype(np.int64)
         self._bounds = np.unique(np.r_[np.arange(0, self.dim, block_size), self.dim]).astype(np.int64)
-        if self.dim == 0:
-            self._bounds = np.zeros(1, np.int64)
         S = _block_sums(X, self._bounds)
-        self._build_tree(S, int(leaf_size))
+        self._build(S, int(leaf_size))
         self._X = np.ascontiguousarray(X[self._perm])
         self._S = np.ascontiguousarray(S[self._perm])
-        self._pdist = np.zeros(len(self))
-        self._radius = np.zeros(self._start.size)
-        for g in range(self._start.size):
-            b, e = self._start[g], self._end[g]
-            c = self._cen[g]
-            t = self._S[b:e] + c
-            term = np.divide((self._S[b:e] - c) ** 2, t, out=np.zeros_like(t), where=t > 0)
-            self._pdist[b:e] = np.sqrt(term.sum(axis=1))
-            self._radius[g] = self._pdist[b:e].max()
+        self.last_full = 0  # full distances started in the last query call (diagnostic)
 
     def __len__(self) -> int:
         return int(self.ids.size)
 
-    def _build_tree(self, S: np.ndarray, leaf_size: int) -> None:
+    def _build(self, S: np.ndarray, leaf_size: int) -> None:
         n, nb = S.shape
         order = np.arange(n)
-        left: list[int] = []
-        right: list[int] = []
-        start: list[int] = []
-        end: list[int] = []
-        los: list[np.ndarray] = []
-        his: list[np.ndarray] = []
-        cens: list[np.ndarray] = []
-        stack = [(0, n, -1, 0)] if n else []  # (begin, end, parent, is_right)
+        leaves: list[tuple[int, int]] = []
+        stack = [(0, n)] if n else []
         while stack:
-            b, e, parent, is_right = stack.pop()
-            node = len(left)
-            if parent >= 0:
-                (right if is_right else left)[parent] = node
+            b, e = stack.pop()
             sub = S[order[b:e]]
-            lo, hi = sub.min(axis=0), sub.max(axis=0)
-            left.append(-1)
-            right.append(-1)
-            start.append(b)
-            end.append(e)
-            los.append(lo)
-            cens.append(sub.mean(axis=0))
-            his.append(hi)
-            spread = hi - lo
-            if e - b <= leaf_size or nb == 0 or spread.max() <= 0:
+            spread = sub.max(axis=0) - sub.min(axis=0) if nb else np.zeros(1)
+            if e - b <= leaf_size or spread.max() <= 0:
+                leaves.append((b, e))
                 continue
             mid, part = self._split(sub, spread)
             order[b:e] = order[b:e][part]
-            stack.append((b + mid, e, node, 1))
-            stack.append((b, b + mid, node, 0))
-        leaf = np.flatnonzero(np.asarray(left) < 0)  # the leaves are the groups searched
+            stack.append((b + mid, e))
+            stack.append((b, b + mid))
         self._perm = order.astype(np.int64)
-        self._start = np.asarray(start, np.int64)[leaf]
-        self._end = np.asarray(end, np.int64)[leaf]
-        self._lo = np.asarray(los, np.float64).reshape(len(left), nb)[leaf]
-        self._hi = np.asarray(his, np.float64).reshape(len(left), nb)[leaf]
-        self._cen = np.asarray(cens, np.float64).reshape(len(left), nb)[leaf]
-        self.last_evaluated = 0  # candidates whose full distance was started in the last query (diagnostic)
+        leaves.sort()
+        self._gstart = np.array([b for b, _ in leaves], np.int64)
+        self._gend = np.array([e for _, e in leaves], np.int64)
+        self._pdist = np.zeros(n)
+        self._glo, self._ghi, self._gcen, self._grad = self._boxes(S[self._perm], leaves, nb, self._pdist)
 
     @staticmethod
-    def _split_key(sub: np.ndarray, spread: np.ndarray) -> np.ndarray:
-        # Projection on the principal direction (a few power iterations from the widest axis): halves
-        # split this way are compact in every block, so their boxes give tight bounds.
+    def _boxes(Sp: np.ndarray, ranges: list[tuple[int, int]], nb: int, pdist: np.ndarray):
+        m = len(ranges)
+        lo, hi, cen, rad = np.zeros((m, nb)), np.zeros((m, nb)), np.zeros((m, nb)), np.zeros(m)
+        for i, (b, e) in enumerate(ranges):
+            sub = Sp[b:e]
+            lo[i], hi[i], cen[i] = sub.min(axis=0), sub.max(axis=0), sub.mean(axis=0)
+            dist = np.sqrt(_chi2_to(sub, cen[i]))
+            rad[i] = dist.max()
+            pdist[b:e] = dist
+        return lo, hi, cen, rad
+
+    @staticmethod
+    def _split(sub: np.ndarray, spread: np.ndarray) -> tuple[int, np.ndarray]:
+        # 2-means (Lloyd, Euclidean on block sums) from a principal-direction median split: the halves follow
+        # the clusters of the data, so their boxes and balls stay small.
+        n = sub.shape[0]
         c = sub - sub.mean(axis=0)
         v = np.zeros(sub.shape[1])
         v[int(np.argmax(spread))] = 1.0
-        for _ in range(4):
+        for _ in range(4):  # power iteration from the widest axis
             w = c.T @ (c @ v)
             norm = np.linalg.norm(w)
             if norm == 0:
                 break
             v = w / norm
-        return c @ v
-
-    @classmethod
-    def _split(cls, sub: np.ndarray, spread: np.ndarray) -> tuple[int, np.ndarray]:
-        # 2-means (Lloyd, Euclidean on block sums) started from the principal-direction median split:
-        # children follow the clusters of the data, so their boxes stay small.
-        n = sub.shape[0]
-        key = cls._split_key(sub, spread)
+        key = c @ v
         side = key > np.median(key)
         for _ in range(6):
             if side.all() or not side.any():
@@ -289,36 +302,38 @@ class VFHIndex:
                 break
             side = new
         mid = int(np.count_nonzero(~side))
-        if mid == 0 or mid == n:  # degenerate: fall back to a balanced split
-            mid = n // 2
-            return mid, np.argpartition(key, mid, kind="introselect")
+        if mid == 0 or mid == n:  # degenerate: a balanced split instead
+            return n // 2, np.argpartition(key, n // 2)
         return mid, np.argsort(side, kind="stable")
 
     def query_rows(self, descriptors: np.ndarray, k: int = 6) -> tuple[np.ndarray, np.ndarray]:
         """Return the k nearest stored *rows* (Q, k) int64 and distances (Q, k); -1 / inf pad beyond N."""
-        if not isinstance(k, int | np.integer) or k < 1:
-            raise ValueError(f"k must be a positive integer, got {k}")
+        if not isinstance(k, int | np.integer) or isinstance(k, bool) or k < 1:
+            raise ValueError(f"k must be a positive integer, got {k!r}")
         Q = _check_descriptors(descriptors, "descriptors", self.dim)
         rows = np.full((Q.shape[0], int(k)), -1, np.int64)
         dist = np.full((Q.shape[0], int(k)), np.inf)
         if Q.shape[0] and len(self):
-            self.last_evaluated = int(
-                _search(Q, self._X, self._S, self._perm, self._bounds, self._lo, self._hi, self._cen,
-                        self._radius, self._pdist, self._start, self._end, int(k), rows, dist)
+            self.last_full = int(
+                _search(Q, self._X, self._S, self._perm, self._bounds, self._pdist, self._glo, self._ghi,
+                        self._gcen, self._grad, self._gstart, self._gend, int(k), rows, dist)
             )
         return rows, dist
 
     def query(self, descriptors: np.ndarray, k: int = 6) -> tuple[np.ndarray, np.ndarray]:
         """Return the ids (Q, k) int64 and chi-square distances (Q, k) of the k nearest stored descriptors."""
         rows, dist = self.query_rows(descriptors, k)
-        ids = np.where(rows >= 0, self.ids[np.maximum(rows, 0)] if len(self) else -1, -1)
-        return ids.astype(np.int64), dist
+        ids = np.full(rows.shape, -1, np.int64)
+        ok = rows >= 0
+        ids[ok] = self.ids[rows[ok]]
+        return ids, dist
 
     def match(
         self, descriptors: np.ndarray, threshold: float = DEFAULT_THRESHOLD, *, return_distance: bool = False
     ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-        """Best id per query, or -1 where the nearest distance exceeds ``threshold`` (or the index is empty)."""
-        if not (isinstance(threshold, int | float | np.floating | np.integer) and threshold >= 0):
+        """Best id per query, or -1 where the nearest distance exceeds ``threshold`` or the index is empty."""
+        number = isinstance(threshold, int | float | np.number) and not isinstance(threshold, bool)
+        if not number or not threshold >= 0:
             raise ValueError(f"threshold must be a number >= 0, got {threshold!r}")
         ids, dist = self.query(descriptors, k=1)
         ids, dist = ids[:, 0], dist[:, 0]

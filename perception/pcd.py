@@ -102,7 +102,9 @@ def _parse_header(raw: bytes, path: str) -> PCDHeader:
     data = entries["DATA"][0].lower() if entries["DATA"] else ""
     if data not in ("ascii", "binary", "binary_compressed"):
         raise ValueError(f"PCD file {path!r}: unsupported DATA {entries['DATA']}")
-    return PCDHeader(tuple(fields), tuple(sizes), tuple(types), tuple(counts), width, height, points[0], data, pos)
+    return PCDHeader(
+        tuple(fields), tuple(sizes), tuple(types), tuple(counts), width, height, points[0], data, pos
+    )
 
 
 def _record_dtype(h: PCDHeader) -> np.dtype:
@@ -162,7 +164,9 @@ def _read_records(raw: bytes, h: PCDHeader, path: str) -> np.ndarray:
             raise ValueError(f"PCD file {path!r}: binary_compressed data lacks its size words")
         csize, usize = np.frombuffer(body[:8], dtype="<u4")
         if usize != n * dt.itemsize or len(body) < 8 + int(csize):
-            raise ValueError(f"PCD file {path!r}: binary_compressed sizes {csize}/{usize} do not fit {n} points")
+            raise ValueError(
+                f"PCD file {path!r}: binary_compressed sizes {csize}/{usize} do not fit {n} points"
+            )
         flat = _lzf_decompress(body[8 : 8 + int(csize)], int(usize), path) if n else b""
         rec = np.empty(n, dtype=dt)
         off = 0  # decompressed data is stored field by field (column-major)
@@ -218,7 +222,7 @@ def read_pcd(path: str | os.PathLike, *, remove_nan: bool = True) -> tuple[Point
         if c.dtype.itemsize != 4 or c.ndim != 1:
             raise ValueError(f"PCD file {p!r}: rgb/rgba field must be a single 4-byte value")
         packed = c.view("<u4") if c.dtype.kind == "f" else c.astype("<u4")  # F: packed bits in a float
-        colors = np.stack([(packed >> 16) & 0xFF, (packed >> 8) & 0xFF, packed & 0xFF], axis=1).astype(np.uint8)
+        colors = np.stack([packed >> 16, packed >> 8, packed], axis=1).astype(np.uint8)  # keeps the low byte
     labels = np.full(n, -1, np.int64)
     if "label" in by_name:
         lab = rec[by_name["label"]].astype(np.int64).reshape(n)
@@ -263,7 +267,8 @@ def write_pcd(
     height, width = (1, n) if shape is None else (int(shape[0]), int(shape[1]))
     if height * width != n or height < 0 or width < 0:
         raise ValueError(f"shape {shape} does not hold the cloud's {n} points")
-    rec = np.empty(n, dtype=np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgba", "<u4"), ("label", "<u4")]))
+    fmt = [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgba", "<u4"), ("label", "<u4")]
+    rec = np.empty(n, dtype=np.dtype(fmt))
     for i, a in enumerate("xyz"):
         rec[a] = cloud.points[:, i]
     c = cloud.colors.astype(np.uint32)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 __all__ = [
@@ -80,6 +81,34 @@ class PointCloud:
         return PointCloud(self.points[idx], self.colors[idx], self.pixels[idx], nrm)
 
 
+@njit(cache=True, nogil=True)
+def _backproject(z, rgb, w, fx, fy, cx, cy, lo, hi, T):  # pragma: no cover - compiled
+    n = 0
+    for i in range(z.size):  # NaN fails every comparison; inf fails z <= hi unless hi is inf
+        d = np.float64(z[i])
+        if d > 0.0 and d >= lo and d <= hi and np.isfinite(d):
+            n += 1
+    pts = np.empty((n, 3))
+    cols = np.empty((n, 3), np.uint8)
+    pix = np.empty((n, 2), np.int32)
+    j = 0
+    for i in range(z.size):
+        d = np.float64(z[i])
+        if d > 0.0 and d >= lo and d <= hi and np.isfinite(d):
+            v, u = divmod(i, w)
+            x = (u - cx) * d / fx
+            y = (v - cy) * d / fy
+            for r in range(3):  # camera -> world (T is the identity without a pose)
+                pts[j, r] = T[r, 0] * x + T[r, 1] * y + T[r, 2] * d + T[r, 3]
+            cols[j, 0] = rgb[i, 0]
+            cols[j, 1] = rgb[i, 1]
+            cols[j, 2] = rgb[i, 2]
+            pix[j, 0] = u
+            pix[j, 1] = v
+            j += 1
+    return pts, cols, pix
+
+
 def from_rgbd(
     rgb: np.ndarray,
     depth: np.ndarray,
@@ -107,75 +136,119 @@ def from_rgbd(
     rgb_arr = np.asarray(rgb)
     if rgb_arr.dtype != np.uint8 or rgb_arr.shape != (*depth_arr.shape, 3):
         raise ValueError(
-            f"rgb must be uint8 of shape {(*depth_arr.shape, 3)} (matching depth), got {rgb_arr.dtype} {rgb_arr.shape}"
+            f"rgb must be uint8 of shape {(*depth_arr.shape, 3)}, got {rgb_arr.dtype} {rgb_arr.shape}"
         )
     Km = _as_matrix(K, (3, 3), "K")
     fx, fy, cx, cy = Km[0, 0], Km[1, 1], Km[0, 2], Km[1, 2]
     if fx <= 0 or fy <= 0:
         raise ValueError(f"K must have fx > 0 and fy > 0, got fx={fx}, fy={fy}")
     if not (np.isfinite(min_depth) and min_depth >= 0) or not max_depth > min_depth:
-        raise ValueError(f"need finite min_depth >= 0 and max_depth > min_depth, got {min_depth}, {max_depth}")
+        raise ValueError(f"need finite min_depth >= 0 < max_depth, got min {min_depth}, max {max_depth}")
     T = None if pose is None else _as_matrix(pose, (4, 4), "pose")
     if T is not None and not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
-        raise ValueError(f"pose must be a homogeneous transform with last row [0, 0, 0, 1], got {T[3].tolist()}")
+        raise ValueError(f"pose must be homogeneous, last row [0, 0, 0, 1], got {T[3].tolist()}")
 
-    h, w = depth_arr.shape
-    z_all = depth_arr.reshape(-1)
-    with np.errstate(invalid="ignore"):
-        valid = (z_all > 0) & (z_all >= min_depth) & (z_all <= max_depth)  # NaN compares False
-    if not np.isfinite(max_depth):
-        valid &= np.isfinite(z_all)
-    flat = np.flatnonzero(valid)
-    z = z_all[flat].astype(np.float64)
-    v, u = np.divmod(flat, w)
-    pts = np.empty((flat.size, 3))
-    pts[:, 0] = (u - cx) * (z / fx)
-    pts[:, 1] = (v - cy) * (z / fy)
-    pts[:, 2] = z
-    if T is not None:
-        pts = pts @ T[:3, :3].T + T[:3, 3]
-    cols = rgb_arr.reshape(h * w, 3)[flat]
-    pix = np.stack([u, v], axis=1).astype(np.int32)
+    w = depth_arr.shape[1]
+    depth_c = depth_arr if depth_arr.dtype in (np.float32, np.float64) else depth_arr.astype(np.float64)
+    pts, cols, pix = _backproject(
+        np.ascontiguousarray(depth_c).reshape(-1), np.ascontiguousarray(rgb_arr).reshape(-1, 3), w,
+        float(fx), float(fy), float(cx), float(cy), float(min_depth), float(max_depth),
+        np.eye(4) if T is None else T,
+    )
     return PointCloud(pts, cols, pix)
+
+
+@njit(cache=True, nogil=True)
+def _voxel_keys(points, leaf):  # pragma: no cover - compiled
+    n = points.shape[0]
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    cells = np.empty((n, 3))
+    m = 0
+    for i in range(n):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            continue
+        for j in range(3):
+            c = np.floor(points[i, j] / leaf)
+            cells[m, j] = c
+            lo[j] = min(lo[j], c)
+            hi[j] = max(hi[j], c)
+        m += 1
+    span = 1.0
+    for j in range(3):
+        span *= hi[j] - lo[j] + 1.0 if m else 1.0
+    key = np.empty(m, np.int64)
+    if span >= 2.0**62:
+        return key, span
+    sx = np.int64(hi[0] - lo[0] + 1.0)
+    sy = np.int64(hi[1] - lo[1] + 1.0)
+    for i in range(m):
+        key[i] = (np.int64(cells[i, 0] - lo[0]) + sx * (np.int64(cells[i, 1] - lo[1])
+                  + sy * np.int64(cells[i, 2] - lo[2])))
+    return key, span
+
+
+@njit(cache=True, nogil=True)
+def _voxel_means(key, order, points, colors, normals):  # pragma: no cover - compiled
+    n = key.size
+    m = 0
+    for i in range(n):
+        if i == 0 or key[order[i]] != key[order[i - 1]]:
+            m += 1
+    pts = np.zeros((m, 3))
+    col = np.zeros((m, 3))
+    nrm = np.zeros((m if normals.shape[0] else 0, 3))
+    first = np.empty(m, np.int64)
+    cnt = np.zeros(m)
+    g = -1
+    for i in range(n):
+        p = order[i]
+        if i == 0 or key[p] != key[order[i - 1]]:
+            g += 1
+            first[g] = p
+        first[g] = min(first[g], p)
+        cnt[g] += 1.0
+        for j in range(3):
+            pts[g, j] += points[p, j]
+            col[g, j] += colors[p, j]
+            if normals.shape[0]:
+                nrm[g, j] += normals[p, j]
+    out_col = np.empty((m, 3), np.uint8)
+    for g in range(m):
+        for j in range(3):
+            pts[g, j] /= cnt[g]
+            out_col[g, j] = np.uint8(np.floor(col[g, j] / cnt[g]))  # truncated, as PCL does
+            if normals.shape[0]:
+                nrm[g, j] /= cnt[g]
+    return pts, out_col, first, nrm
 
 
 def voxel_grid(cloud: PointCloud, leaf_size: float) -> PointCloud:
     """Down-sample like PCL's VoxelGrid: one point per occupied voxel at the centroid, colours averaged.
 
-    Voxels are ``floor(p / leaf_size)`` cells; output is ordered by voxel index (z slowest, like PCL).
+    Voxels are ``floor(p / leaf_size)`` cells; output is ordered by voxel index (x fastest, z slowest) and
+    mean colours are truncated to integers, both as PCL 1.13 does (checked against it: same voxels, same
+    order, centroids equal to float32 precision, same colours).
     Normals, if present, are averaged and re-normalised; the pixel is that of the voxel's first input point.
     """
     if not (np.isfinite(leaf_size) and leaf_size > 0):
         raise ValueError(f"leaf_size must be a finite positive number (m), got {leaf_size}")
     if len(cloud) == 0:
         return PointCloud.empty() if cloud.normals is None else cloud
-    finite = np.all(np.isfinite(cloud.points), axis=1)
-    if not finite.all():
-        cloud = cloud.select(finite)
+    key, span = _voxel_keys(cloud.points, float(leaf_size))
+    if span >= 2.0**62:
+        raise ValueError(f"leaf_size {leaf_size} is too small for the cloud's extent (voxel index overflow)")
+    if key.size < len(cloud):  # some points were not finite
+        cloud = cloud.select(np.all(np.isfinite(cloud.points), axis=1))
         if len(cloud) == 0:
             return cloud
-    cell = np.floor(cloud.points / leaf_size)
-    lo = cell.min(axis=0)
-    span = cell.max(axis=0) - lo + 1
-    if float(np.prod(span)) >= 2.0**62:
-        raise ValueError(f"leaf_size {leaf_size} is too small for the cloud's extent (voxel index overflow)")
-    ci = (cell - lo).astype(np.int64)
-    key = ci[:, 0] + int(span[0]) * (ci[:, 1] + int(span[1]) * ci[:, 2])
-    uniq, first, inverse, counts = np.unique(key, return_index=True, return_inverse=True, return_counts=True)
-    m = uniq.size
-    inv = inverse.reshape(-1)
-
-    def mean(values: np.ndarray) -> np.ndarray:
-        out = np.empty((m, values.shape[1]))
-        for j in range(values.shape[1]):
-            out[:, j] = np.bincount(inv, weights=values[:, j], minlength=m) / counts
-        return out
-
-    pts = mean(cloud.points)
-    cols = np.clip(np.rint(mean(cloud.colors.astype(np.float64))), 0, 255).astype(np.uint8)
-    nrm = None
-    if cloud.normals is not None:
-        nrm = mean(cloud.normals)
+    order = np.argsort(key)  # quicksort: several times faster than np.unique's stable sort
+    normals = np.zeros((0, 3)) if cloud.normals is None else cloud.normals
+    pts, cols, first, nrm = _voxel_means(key, order, cloud.points, cloud.colors, normals)
+    if cloud.normals is None:
+        nrm = None
+    else:
         length = np.linalg.norm(nrm, axis=1, keepdims=True)
         nrm = np.divide(nrm, length, out=np.zeros_like(nrm), where=length > 0)
     return PointCloud(pts, cols, cloud.pixels[first], nrm)
@@ -200,7 +273,7 @@ def estimate_normals(
     k: int | None = None,
     viewpoint: np.ndarray | None = None,
 ) -> PointCloud:
-    """Return ``cloud`` with PCA normals (radius or k-nearest neighbourhood), each turned towards ``viewpoint``.
+    """Return ``cloud`` with PCA normals (radius or k-nearest neighbours), each turned towards ``viewpoint``.
 
     The normal is the covariance eigenvector of least eigenvalue (as PCL's NormalEstimation). Points with
     fewer than 3 neighbours (or non-finite coordinates) get the zero vector: "undefined", never NaN.

@@ -145,5 +145,6 @@ def test_fast_at_640x480():
         t0 = time.perf_counter()
         noise.apply(depth, rng)
         times.append(time.perf_counter() - t0)
-    # A few ms is the goal (about 6 ms measured on the shared 2-core box); per-pixel Python takes seconds.
+    # A few ms is the goal: 6-9 ms measured on the shared 2-core box, 7 of them in numpy's standard_normal;
+    # per-pixel Python would take seconds.
     assert np.median(times) < 0.03

@@ -88,8 +88,9 @@ def test_sb3_check_env_raw_and_wrapped():
     sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     from lt_env.wrappers import RLObservation
 
-    raw = gym.make("LTWarehouse-v0", **SMALL).unwrapped
-    wrapped = RLObservation(gym.make("LTWarehouse-v0", **SMALL).unwrapped, downscale=2)
+    rl = {"width": 128, "height": 96}
+    raw = gym.make("LTWarehouse-v0", **rl).unwrapped
+    wrapped = RLObservation(gym.make("LTWarehouse-v0", **rl).unwrapped, downscale=2)
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -101,8 +102,8 @@ def test_sb3_check_env_raw_and_wrapped():
             warnings.simplefilter("error")
             sb3_env_checker.check_env(wrapped)
         obs, _ = wrapped.reset(seed=0)
-        assert obs["depth_top"].dtype == np.uint8 and obs["depth_top"].shape == (24, 32, 1)
-        assert obs["rgb_top"].shape == (24, 32, 3)
+        assert obs["depth_top"].dtype == np.uint8 and obs["depth_top"].shape == (48, 64, 1)
+        assert obs["rgb_top"].shape == (48, 64, 3)
     finally:
         raw.close()
         wrapped.close()
@@ -116,7 +117,8 @@ def test_observation_layout(env):
         d = obs[f"depth_{cam}"]
         assert d.dtype == np.float32 and d.shape == (48, 64)
         assert np.all(np.isfinite(d)) and np.all(d >= 0)
-        assert (d > 0).mean() > 0.5, "most pixels of a warehouse view have valid depth"
+        # The aisle runs past the D435's 10 m range: far pixels read 0 (invalid), the rest is valid.
+        assert (d > 0).mean() > (0.7 if cam == "top" else 0.3)
     assert obs["odom"].shape == (6,)
     assert np.allclose(obs["odom"], 0.0)
     # Ground truth only in info, never in the observation.
@@ -286,7 +288,9 @@ def test_depth_noise_switch():
         both = (dc > 0) & (dn > 0)
         assert both.mean() > 0.3
         assert not np.array_equal(dc, dn)
-        assert np.abs(dc[both] - dn[both]).max() < 0.5
+        # Within 5 sigma of the D435 stereo error (sigma = z^2 s / (f B), f of the 87 deg depth imager at 640 px).
+        sigma = dc[both] ** 2 * 0.1 / (320.0 / np.tan(np.radians(43.5)) * 0.05)
+        assert np.all(np.abs(dc[both] - dn[both]) <= 5 * sigma + 0.002)
     finally:
         clean.close()
         noisy.close()
@@ -301,5 +305,54 @@ def test_render_modes():
     finally:
         e.close()
     if not os.environ.get("DISPLAY"):
+        from lt_env.env import LTWarehouseEnv
+
+        assert "human" not in LTWarehouseEnv.metadata["render_modes"]
         with pytest.raises(RuntimeError, match="display"):
-            gym.make("LTWarehouse-v0", render_mode="human")
+            LTWarehouseEnv(render_mode="human")
+
+
+def test_collision_with_rack_is_reported_and_blocks():
+    # Aisle between rows C and D (rack D spans y in [-0.5, 0.5]); face +y and drive into it.
+    e = gym.make("LTWarehouse-v0", cameras=[])
+    try:
+        e.reset(seed=0, options={"robot_pose": (-9.0, -2.0, np.pi / 2)})
+        hit = False
+        for _ in range(150):
+            _, _, _, _, info = e.step([1.0, 0.0, 0.0])
+            hit |= info["collision"]
+        pose = e.unwrapped.ground_truth()["robot"]["pose"]
+        assert hit, "driving into a rack must be reported"
+        cats = {o["id"]: o["category"] for o in e.unwrapped.ground_truth()["objects"]}
+        assert info["collision_ids"] and {cats[i] for i in info["collision_ids"]} <= {"rack", "box"}
+        radius = e.unwrapped.config.robot.base_radius
+        assert pose[1] < -0.5 - radius + 0.05, f"the base went into the rack: y = {pose[1]:.3f}"
+        assert pose[1] > -1.5, "the robot should have driven up to the rack"
+    finally:
+        e.close()
+
+
+def test_free_driving_has_no_collision_and_odometry_drifts_only_with_noise():
+    def drive(noise: bool):
+        e = gym.make("LTWarehouse-v0", cameras=[], odometry_noise=noise)
+        try:
+            obs, _ = e.reset(seed=3)
+            collisions = 0
+            for k in range(240):
+                a = [1.0, 0.0, 0.0] if k < 120 else ([0.0, 0.0, 0.5] if k < 180 else [0.0, 0.4, 0.0])
+                obs, _, _, _, info = e.step(a)
+                collisions += info["collision"]
+            gt = np.array(info["ground_truth"]["robot"]["pose"])
+            x0, y0, yaw0 = e.unwrapped.scenario.spawn
+            c, s = np.cos(yaw0), np.sin(yaw0)
+            odom_map = np.array([x0 + c * obs["odom"][0] - s * obs["odom"][1], y0 + s * obs["odom"][0] + c * obs["odom"][1]])
+            return collisions, float(np.linalg.norm(gt[:2] - odom_map)), float(np.linalg.norm(gt[:2] - (x0, y0)))
+        finally:
+            e.close()
+
+    col, err_clean, dist = drive(False)
+    assert col == 0
+    assert dist > 3.0
+    assert err_clean < 0.01 * dist, f"noise-free odometry should track ground truth, error {err_clean:.3f} m"
+    _, err_noisy, _ = drive(True)
+    assert err_noisy > 2 * err_clean and err_noisy > 0.005, f"noisy odometry should drift, error {err_noisy:.4f} m"

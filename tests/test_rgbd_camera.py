@@ -203,6 +203,21 @@ def test_marker_centroid_lands_where_K_projects(size):
             p.disconnect(physicsClientId=c)
 
 
+@pytest.mark.parametrize("renderer", ["tiny", "egl"])
+def test_first_frames_equal_later_frames(renderer):
+    """A fresh client's first render is already the steady one (EGL's warm-up runs in load_egl)."""
+    c = _client(renderer)
+    try:
+        _scene(c)
+        cam = RGBDCamera(c, "top", dataclasses.replace(CameraConfig(), width=80, height=60), renderer)
+        frames = [cam.render(POSE) for _ in range(4)]
+        for later in frames[1:]:
+            for a, b in zip(frames[0], later, strict=True):
+                np.testing.assert_array_equal(a, b)
+    finally:
+        p.disconnect(physicsClientId=c)
+
+
 def test_depth_invalid_outside_range_and_background():
     c = p.connect(p.DIRECT)
     try:
@@ -273,6 +288,12 @@ def test_info_observe_and_constructor_validation():
         _, b, _ = cam.observe(POSE, np.random.default_rng(7))
         np.testing.assert_array_equal(a, b)
         assert not np.array_equal(a, clean) and np.array_equal(a > 0, (a > 0) & (clean > 0))
+        # Noise near max_depth never leaves the valid range (the observation space's bound).
+        strict = RGBDCamera(c, "bottom", dataclasses.replace(cam.config, max_depth=2.0), "tiny")
+        _, near_max, _ = strict.render(POSE)
+        assert np.any(np.abs(near_max - 2.0) < 0.01)
+        _, noisy, _ = strict.observe(POSE, np.random.default_rng(8))
+        assert noisy.max() <= 2.0 and noisy[noisy > 0].min() >= strict.config.min_depth
         with pytest.raises(ValueError, match="renderer"):
             RGBDCamera(c, "top", CameraConfig(), "auto")
         with pytest.raises(ValueError, match="name"):
@@ -328,34 +349,40 @@ def cache_home(tmp_path, monkeypatch):
 
 
 def _fake_measure(calls: list, egl_faster: bool):
-    def measure(*args, **kwargs):
-        calls.append(1)
-        tiny = {"640x480": 0.05, "128x96": 0.004}
-        egl = {"640x480": 0.02 if egl_faster else 0.09, "128x96": 0.003}
+    def measure(sizes, repeats=5):
+        calls.append(sizes)
+        (w, h), = sizes
+        tiny = {f"{w}x{h}": 0.05, "depth_step": 6e-8}
+        egl = {f"{w}x{h}": 0.02 if egl_faster else 0.045, "depth_step": 2.0**-16}
         return {"tiny": tiny, "egl": egl, "egl_error": None}
     return measure
 
 
-def test_auto_measures_once_and_caches_atomically(cache_home, monkeypatch):
+def test_auto_measures_once_per_size_and_caches_atomically(cache_home, monkeypatch):
     calls: list = []
     monkeypatch.setattr(rmod, "measure_renderers", _fake_measure(calls, egl_faster=False))
     c = p.connect(p.DIRECT)
     try:
+        # EGL only 10 % faster: within the timing noise margin, tiny is kept.
         assert select_renderer(c, "auto") == "tiny"
         assert select_renderer(c, "auto") == "tiny"
-        assert len(calls) == 1
-        data = json.loads(rmod.cache_path().read_text())
-        assert data["renderer"] == "tiny" and data["timings"]["egl"]["640x480"] == 0.09
-        assert [f.name for f in rmod.cache_path().parent.iterdir()] == ["renderer.json"]  # no temp left
+        assert calls == [((640, 480),)]
+        data = json.loads(rmod.cache_path((640, 480)).read_text())
+        assert data["renderer"] == "tiny" and data["timings"]["egl"]["640x480"] == 0.045
+        assert data["size"] == [640, 480]
+        assert [f.name for f in rmod.cache_path().parent.iterdir()] == ["renderer-640x480.json"]  # no temp
         # A second measurement that disagrees never overrides the first writer (no flipping).
         monkeypatch.setattr(rmod, "measure_renderers", _fake_measure(calls, egl_faster=True))
         assert select_renderer(c, "auto") == "tiny"
         kept = rmod._write_cache(rmod.cache_path(), {"key": rmod._machine_key(), "renderer": "egl"})
         assert kept["renderer"] == "tiny"
-        # A stale entry (other machine or pybullet) is re-measured and replaced.
+        # Another size is measured on its own; a stale entry (other machine) is re-measured and replaced.
+        assert rmod.cached_choice((128, 96)) == "egl" and calls[-1] == ((128, 96),)
         stale = dict(data, key=dict(data["key"], machine="elsewhere"))
         rmod.cache_path().write_text(json.dumps(stale))
-        assert rmod.cached_choice() == "egl" and len(calls) == 2
+        assert rmod.cached_choice((640, 480)) == "egl" and len(calls) == 3
+        with pytest.raises(RendererError, match="size"):
+            select_renderer(c, "auto", size=(0, 480))
     finally:
         p.disconnect(physicsClientId=c)
 
@@ -401,5 +428,5 @@ def test_egl_after_bodies_is_refused():
 
 def test_measure_renderers_really_times_both():
     t = rmod.measure_renderers(sizes=((64, 48),), repeats=1)
-    assert t["tiny"]["64x48"] > 0
+    assert t["tiny"]["64x48"] > 0 and 0 < t["tiny"]["depth_step"] < 1e-5
     assert (t["egl"] is not None and t["egl"]["64x48"] > 0) or t["egl_error"]

@@ -94,9 +94,10 @@ def test_world_transforms_follow_the_base(world):
     robot = _robot(world)
     robot.reset(2.0, -1.0, 0.7)
     T = robot.T_world_link("camera_top_link")
-    expected = integrate_se2([2.0, -1.0, 0.7], [0, 0, 0], 0.0)
-    xy = np.array([0.22 * math.cos(0.7), 0.22 * math.sin(0.7)]) + expected[:2]
+    xy = np.array([2.0 + 0.22 * math.cos(0.7), -1.0 + 0.22 * math.sin(0.7)])
     np.testing.assert_allclose(T[:3, 3], [*xy, 1.10], atol=1e-9)
+    R = rpy_to_matrix(0.0, 0.0, 0.7) @ rpy_to_matrix(0.0, math.radians(20), 0.0)
+    np.testing.assert_allclose(T[:3, :3], R, atol=1e-12)
     np.testing.assert_allclose(robot.pose2d(), [2.0, -1.0, 0.7], atol=1e-12)
     np.testing.assert_allclose(robot.pose()[:3], [2.0, -1.0, 0.0], atol=1e-12)
 
@@ -105,7 +106,7 @@ def test_cameras_do_not_see_the_robot(world):
     """Render from each optical frame: no pixel may belong to the robot (no self-occlusion)."""
     c, _ = world
     robot = _robot(world)
-    w, h = 80, 60
+    w, h = 160, 120
     fy = D435_K[1][1] * h / 480.0
     proj = p.computeProjectionMatrixFOV(math.degrees(2 * math.atan(h / 2 / fy)), w / h, 0.05, 30.0)
     for m in DEFAULT_MOUNTS:
@@ -156,6 +157,8 @@ def test_free_motion_is_the_exact_se2_integral_of_the_limited_twist(world):
             p.stepSimulation(physicsClientId=c)
     np.testing.assert_allclose(robot.pose2d()[:2], pose[:2], atol=1e-6)
     assert relative_pose2d(pose, robot.pose2d())[2] == pytest.approx(0.0, abs=1e-6)
+    z, (roll, pitch) = robot.pose()[2], _roll_pitch(robot.pose()[3:])
+    assert max(abs(z), abs(roll), abs(pitch)) < 1e-9  # gravity compensated, no sag or wobble
 
 
 def test_wall_blocks_the_base_and_is_reported(world):
@@ -271,3 +274,90 @@ def test_reset_zeroes_the_command(world):
     _run(robot, c, (0.0, 0.0, 0.0), 5)
     np.testing.assert_allclose(robot.pose2d(), [0.0, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(robot.wheel_speeds(), np.zeros(3), atol=1e-9)
+
+
+def test_floor_exclusion_keeps_racks_of_the_same_body(world):
+    c, _ = world
+    robot = _robot(world)
+    # A static multibody whose base is a floor slab and whose link is a wall (as the world builder does).
+    slab = p.createCollisionShape(p.GEOM_BOX, halfExtents=[5, 5, 0.05], physicsClientId=c)
+    wall = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.1, 2, 0.5], physicsClientId=c)
+    ground = p.createMultiBody(
+        0, slab, basePosition=[0, 0, -0.05], linkMasses=[0], linkCollisionShapeIndices=[wall],
+        linkVisualShapeIndices=[-1], linkPositions=[[1.0, 0, 0.55]], linkOrientations=[[0, 0, 0, 1]],
+        linkInertialFramePositions=[[0, 0, 0]], linkInertialFrameOrientations=[[0, 0, 0, 1]],
+        linkParentIndices=[0], linkJointTypes=[p.JOINT_FIXED], linkJointAxis=[[0, 0, 1]], physicsClientId=c,
+    )  # fmt: skip
+    robot.reset(0.0, 0.0, 0.0)
+    _run(robot, c, (1.0, 0.0, 0.0), 40)
+    assert robot.contacts(exclude_floor_body=ground) == [(ground, 0)]
+    assert robot.contacts(exclude_floor_body=ground, floor_link=None) == []
+
+
+def test_custom_urdf_file_loads_and_must_have_the_frames(world, tmp_path):
+    c, _ = world
+    good = tmp_path / "robot.urdf"
+    good.write_text(build_urdf(CFG, DEFAULT_MOUNTS))
+    robot = OmniBase(c, RobotConfig(urdf=str(good)), DEFAULT_MOUNTS)
+    assert good.exists()  # a user's file is never deleted
+    np.testing.assert_allclose(robot.T_base_link("camera_bottom_link")[:3, 3], DEFAULT_MOUNTS[1].xyz)
+    bad = tmp_path / "bad.urdf"
+    bad.write_text(build_urdf(CFG, DEFAULT_MOUNTS[:1]))
+    with pytest.raises(ValueError, match="camera_bottom_link"):
+        OmniBase(c, RobotConfig(urdf=str(bad)), DEFAULT_MOUNTS)
+
+
+def test_wheel_frames_turn_in_world_transforms(world):
+    c, _ = world
+    robot = _robot(world)
+    T0 = robot.T_world_link("wheel_0_link")
+    _run(robot, c, (0.0, 0.0, 0.5), 6)
+    robot.reset(0.0, 0.0, 0.0)  # back to the start pose; wheel angles restart at 0
+    np.testing.assert_allclose(robot.T_world_link("wheel_0_link"), T0, atol=1e-12)
+    _run(robot, c, (0.0, 1.0, 0.0), 6)  # wheel 0 rolls along +y
+    T1 = robot.T_world_link("wheel_0_link")
+    angle = robot._wheel_angles[0]
+    assert angle > 0.5
+    axis_world = T1[:3, :3] @ np.array([1.0, 0.0, 0.0])  # wheel axle stays radial (world x at yaw 0)
+    np.testing.assert_allclose(axis_world, [1, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(T1[:3, 3], T0[:3, 3] + [0.0, robot.pose2d()[1], 0.0], atol=1e-9)
+    # Rolling toward +y turns the wheel's top toward +y by the rolled angle.
+    up_dir = T1[:3, :3] @ np.array([0.0, 0.0, 1.0])
+    assert math.atan2(up_dir[1], up_dir[2]) == pytest.approx(angle, abs=1e-9)
+    assert angle == pytest.approx(math.remainder(robot.pose2d()[1] / CFG.wheel_radius, 2 * math.pi), abs=1e-9)
+
+
+def test_overlap_or_push_never_launches_the_base(world):
+    c, floor = world
+    robot = _robot(world)
+    _box(c, (0.35, 0.0, 0.5), (0.1, 2.0, 0.5))  # overlaps the base's front by 5 cm
+    robot.reset(0.0, 0.0, 0.0)
+    _run(robot, c, (0.0, 0.0, 0.0), 30)
+    x = robot.pose2d()[0]
+    assert -0.07 < x < -0.03  # pushed out of the overlap, not thrown away
+    np.testing.assert_allclose(robot.twist, np.zeros(3), atol=1e-12)
+    # A heavy crate sliding into the parked base shoves it, and the base does not keep going.
+    robot.reset(-2.0, 0.0, 0.0)
+    crate = _box(c, (-3.0, 0.0, 0.25), (0.25, 0.25, 0.25), mass=200.0)
+    p.resetBaseVelocity(crate, [3.0, 0, 0], [0, 0, 0], physicsClientId=c)
+    hit = False
+    for _ in range(30):
+        _run(robot, c, (0.0, 0.0, 0.0), 1)
+        hit = hit or (crate, -1) in robot.contacts()
+    assert hit
+    np.testing.assert_allclose(robot.twist, np.zeros(3), atol=1e-12)
+    assert abs(robot.pose2d()[0] + 2.0) < 0.05 and np.hypot(*robot.velocity()[0][:2]) < 0.05
+
+
+def test_frames_agree_with_pybullet_link_states(world):
+    c, _ = world
+    robot = _robot(world, merge_fixed_links=False)
+    robot.reset(1.0, 0.5, -2.0)
+    _run(robot, c, (0.4, -0.3, 0.8), 10)
+    for name in ("base_link", "camera_top_optical_frame", "camera_bottom_link", "wheel_1_link"):
+        link = robot.link_index(name)
+        state = p.getLinkState(robot.body, link, computeForwardKinematics=True, physicsClientId=c)
+        T = robot.T_world_link(name)
+        np.testing.assert_allclose(T[:3, 3], state[4], atol=1e-9)
+        R = np.asarray(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        np.testing.assert_allclose(T[:3, :3], R, atol=1e-6)  # PyBullet reports link orientations to ~1e-7

@@ -51,7 +51,7 @@ def world() -> tuple[list[ObjectRecord], list[SlotRecord]]:
                                  "A" if i < 10 else "B", pose, variant))
     for j in (100, 101):
         recs.append(ObjectRecord(j, "semi_static", "box", ("spare",), None, None, None, None,
-                                 (50.0, 50.0 + j, -5.0, *IDENT), "dented"))
+                                 (50.0, 50.0 + j, -5.0, *IDENT), "dented", slot_offset=(0, 0, 0.1, *IDENT)))
     recs.append(ObjectRecord(200, "semi_static", "pallet", (), None, None, None, "A",
                              (2.0, -3.0, 0.07, *IDENT), None))
     return recs, slots
@@ -178,7 +178,17 @@ def test_jump_equals_walk():
     assert state_at(RECS, SLOTS, s, 3, 4, math.inf) != jump  # session 5 really changed something
 
 
-def test_session_draws_independent_of_other_entries():
+def test_entry_draws_do_not_depend_on_other_entries():
+    # Entry 0 consumes 10 draws or 1; entry 1's own stream must pick the same rack-2 boxes either way.
+    tail = "  - {action: remove, select: {rack: 2}, trigger: {fraction: 0.3, session: 2}}\n"
+    head = "changes:\n  - {action: remove, %s, trigger: {probability: 0.3, session: 2}}\n"
+    a, b = sched(head % "select: {rack: 1}" + tail), sched(head % "ids: [200]" + tail)
+    for seed in range(5):
+        pick = [{c.id for c in changes_for_session(RECS, SLOTS, x, seed, 2) if c.entry == 1} for x in (a, b)]
+        assert pick[0] == pick[1] and len(pick[0]) == 3
+
+
+def test_appended_entry_keeps_draws():
     base = "changes:\n  - {action: remove, category: box, trigger: {probability: 0.3, session: 2}}\n"
     extra = base + "  - {action: remove, ids: [200], trigger: {session: 2}}\n"
     a = [c.id for c in changes_for_session(RECS, SLOTS, sched(base), 11, 2)]
@@ -232,13 +242,17 @@ changes:
 
 
 def test_swap_exchanges_poses():
-    s = sched("changes: [{action: swap, ids: [0, 12], trigger: {session: 2}}]")
+    s = sched("changes: [{action: swap, ids: [0, 13], trigger: {session: 2}}]")
     tl = Timeline(RECS, SLOTS, s, 0)
     a, b = tl.changes(2)
-    assert (a.kind, b.kind, a.group, a.partner, b.partner) == ("moved", "moved", b.group, 12, 0)
+    assert (a.kind, b.kind, a.group, a.partner, b.partner) == ("moved", "moved", b.group, 13, 0)
     st = tl.state_at(2)
-    assert st[0].pose == RECS[12].home_pose and st[12].pose == RECS[0].home_pose
-    assert (st[0].slot, st[12].slot) == (12, 0)
+    assert (st[0].slot, st[13].slot) == (13, 0)
+    # box 0 is small, box 13 large: each keeps its own height above the other's slot
+    assert st[0].pose[:3] == pytest.approx((*RECS[13].home_pose[:2], SLOTS[13].pose[2] + Z_OFF["small"]))
+    assert st[13].pose[:3] == pytest.approx((*RECS[0].home_pose[:2], SLOTS[0].pose[2] + Z_OFF["large"]))
+    same = Timeline(RECS, SLOTS, sched("changes: [{action: swap, ids: [0, 2], trigger: {session: 2}}]"), 0)
+    assert same.state_at(2)[0].pose == RECS[2].home_pose and same.state_at(2)[2].pose == RECS[0].home_pose
 
 
 def test_replace_hides_object_and_places_spare():
@@ -253,7 +267,7 @@ changes: [{action: replace, ids: [4, 6, 8], with: {variant: dented}, trigger: {s
     old, new = ch[0], ch[1]
     assert (old.kind, old.pose_after, new.kind, new.pose_before) == ("replaced", None, "replaced", None)
     assert old.partner == new.id and new.id in (100, 101) and new.slot_after == old.slot_before
-    assert new.pose_after[2] == pytest.approx(SLOTS[old.id].pose[2])  # spare has no home slot: slot pose
+    assert new.pose_after[2] == pytest.approx(SLOTS[old.id].pose[2] + 0.1)  # placed by its slot_offset
     st = tl.state_at(1)
     assert {100, 101} <= present(st) and not ({4, 6} & present(st)) and 8 in present(st)
 
@@ -363,6 +377,25 @@ def test_postponement_keeps_other_changes():
         apply(c, state)
     assert q.done and state == tl.state_at(1, math.inf) == tl.state_at(2)
     assert _sig(Timeline(RECS, SLOTS, sched(TIMED), 3).changes(1)) == _sig(planned)
+
+
+def test_held_change_holds_later_ones_on_same_object_or_slot():
+    tl = Timeline(RECS, SLOTS, sched("""
+changes:
+  - {action: remove, ids: [1], trigger: {session: 1, time: 5.0}}
+  - {action: move, ids: [15], to: {slot: 1}, trigger: {session: 1, time: 8.0}}
+  - {action: appear, ids: [1], to: {free_slot: {rack: 3}}, trigger: {session: 1, time: 12.0}}
+  - {action: remove, ids: [16], trigger: {session: 1, time: 13.0}}
+"""), 0)
+    assert [c.id for c in tl.changes(1)] == [1, 15, 1, 16]
+    q, state = tl.queue(1), tl.state_at(1)
+    box1_seen = lambda c: c.id == 1 and c.pose_before is not None  # noqa: E731  only box 1's removal is seen
+    out = q.release(20.0, blocked=box1_seen)
+    assert [c.id for c in out] == [16]  # 15 waits for slot 1, box 1's appear waits for its removal
+    assert [c.id for c in q.pending(20.0)] == [1, 15, 1]
+    for c in out + q.release(21.0):
+        apply(c, state)
+    assert q.done and state == tl.state_at(2)
 
 
 def test_apply_rejects_out_of_order():

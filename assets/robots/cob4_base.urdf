@@ -6,17 +6,17 @@
   <material name="white"><color rgba="0.95 0.95 0.95 1"/></material>
   <material name="black"><color rgba="0.05 0.05 0.05 1"/></material>
   <link name="base_footprint">
-    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/><inertia ixx="1e-06" ixy="0" ixz="0" iyy="1e-06" iyz="0" izz="1e-06"/></inertial>
+    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/><inertia ixx="1e-08" ixy="0" ixz="0" iyy="1e-08" iyz="0" izz="1e-08"/></inertial>
   </link>
   <joint name="base_footprint_joint" type="fixed"><parent link="base_footprint"/><child link="base_link"/><origin xyz="0 0 0" rpy="0 0 0"/></joint>
   <link name="base_link">
-    <inertial><origin xyz="0 0 0.215" rpy="0 0 0"/><mass value="120"/><inertia ixx="4.069" ixy="0" ixz="0" iyy="4.069" iyz="0" izz="5.4"/></inertial>
+    <inertial><origin xyz="0 0 0.215" rpy="0 0 0"/><mass value="120"/><inertia ixx="203.45" ixy="0" ixz="0" iyy="203.45" iyz="0" izz="5.4"/></inertial>
     <visual><origin xyz="0 0 0.125" rpy="0 0 0"/><geometry><cylinder radius="0.3" length="0.19"/></geometry><material name="dark"/></visual>
     <visual><origin xyz="0 0 0.31" rpy="0 0 0"/><geometry><cylinder radius="0.22" length="0.18"/></geometry><material name="light"/></visual>
     <collision><origin xyz="0 0 0.215" rpy="0 0 0"/><geometry><cylinder radius="0.3" length="0.37"/></geometry></collision>
   </link>
   <link name="base_chassis_link">
-    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/><inertia ixx="1e-06" ixy="0" ixz="0" iyy="1e-06" iyz="0" izz="1e-06"/></inertial>
+    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
   </link>
   <joint name="base_chassis_joint" type="fixed"><parent link="base_link"/><child link="base_chassis_link"/><origin xyz="0 0 0.06" rpy="0 0 0"/></joint>
   <link name="wheel_0_link">
@@ -35,7 +35,7 @@
   </link>
   <joint name="wheel_2_joint" type="continuous"><parent link="base_chassis_link"/><child link="wheel_2_link"/><origin xyz="-0.115 -0.199185843 0" rpy="0 0 4.188790205"/><axis xyz="-1 0 0"/></joint>
   <link name="torso_link">
-    <inertial><origin xyz="0 0 0.78" rpy="0 0 0"/><mass value="25"/><inertia ixx="1.25396" ixy="0" ixz="0" iyy="1.25396" iyz="0" izz="0.10125"/></inertial>
+    <inertial><origin xyz="0 0 0.78" rpy="0 0 0"/><mass value="25"/><inertia ixx="62.6979" ixy="0" ixz="0" iyy="62.6979" iyz="0" izz="0.10125"/></inertial>
     <visual><origin xyz="0 0 0.78" rpy="0 0 0"/><geometry><cylinder radius="0.09" length="0.76"/></geometry><material name="light"/></visual>
     <collision><origin xyz="0 0 0.78" rpy="0 0 0"/><geometry><cylinder radius="0.09" length="0.76"/></geometry></collision>
     <visual><origin xyz="0.09 0 1.1" rpy="0 0 0"/><geometry><box size="0.18 0.1 0.08"/></geometry><material name="white"/></visual>
@@ -43,21 +43,21 @@
   </link>
   <joint name="torso_joint" type="fixed"><parent link="base_link"/><child link="torso_link"/><origin xyz="0 0 0" rpy="0 0 0"/></joint>
   <link name="camera_top_link">
-    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/><inertia ixx="1e-06" ixy="0" ixz="0" iyy="1e-06" iyz="0" izz="1e-06"/></inertial>
+    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
     <visual><origin xyz="-0.0135 0 0" rpy="0 0 0"/><geometry><box size="0.025 0.09 0.025"/></geometry><material name="dark"/></visual>
   </link>
   <joint name="camera_top_joint" type="fixed"><parent link="base_link"/><child link="camera_top_link"/><origin xyz="0.22 0 1.1" rpy="0 0.34906585 0"/></joint>
   <link name="camera_top_optical_frame">
-    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/><inertia ixx="1e-06" ixy="0" ixz="0" iyy="1e-06" iyz="0" izz="1e-06"/></inertial>
+    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
   </link>
   <joint name="camera_top_optical_joint" type="fixed"><parent link="camera_top_link"/><child link="camera_top_optical_frame"/><origin xyz="0 0 0" rpy="-1.570796327 0 -1.570796327"/></joint>
   <link name="camera_bottom_link">
-    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/><inertia ixx="1e-06" ixy="0" ixz="0" iyy="1e-06" iyz="0" izz="1e-06"/></inertial>
+    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
     <visual><origin xyz="-0.0135 0 0" rpy="0 0 0"/><geometry><box size="0.025 0.09 0.025"/></geometry><material name="dark"/></visual>
   </link>
   <joint name="camera_bottom_joint" type="fixed"><parent link="base_link"/><child link="camera_bottom_link"/><origin xyz="0.27 0 0.28" rpy="0 -0.261799388 0"/></joint>
   <link name="camera_bottom_optical_frame">
-    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/><inertia ixx="1e-06" ixy="0" ixz="0" iyy="1e-06" iyz="0" izz="1e-06"/></inertial>
+    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
   </link>
   <joint name="camera_bottom_optical_joint" type="fixed"><parent link="camera_bottom_link"/><child link="camera_bottom_optical_frame"/><origin xyz="0 0 0" rpy="-1.570796327 0 -1.570796327"/></joint>
 </robot>

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from lt_env.robot.base import OmniBase
+from lt_env.robot.base import ROBOT_COLLISION_GROUP, OmniBase
 from lt_env.robot.kinematics import (
     integrate_se2,
     limit_twist,
@@ -14,6 +14,7 @@ from lt_env.robot.urdf import build_urdf, camera_link_name, optical_frame_name
 
 __all__ = [
     "OmniBase",
+    "ROBOT_COLLISION_GROUP",
     "WheelOdometry",
     "build_urdf",
     "camera_link_name",

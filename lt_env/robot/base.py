@@ -51,11 +51,16 @@ DEFAULT_URDF = RobotConfig().urdf
 # Collision filter group of every robot link (mask: everything). Static world bodies may use group 2
 # with mask 1 so that static-static pairs are skipped in the broadphase and still hit the robot.
 ROBOT_COLLISION_GROUP = 1
-_LIBC = ctypes.CDLL(None)
+try:
+    _LIBC: ctypes.CDLL | None = ctypes.CDLL(None)
+except OSError:  # no C runtime handle (e.g. Windows): PyBullet's load messages stay visible
+    _LIBC = None
 
 
 def _quat_to_matrix(q: Sequence[float]) -> np.ndarray:
     x, y, z, w = q
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -69,6 +74,9 @@ def _quat_to_matrix(q: Sequence[float]) -> np.ndarray:
 def _quiet_stdout():
     """Silence C-level stdout (PyBullet prints every merged link) for the duration of the block."""
     fd = 1
+    if _LIBC is None:
+        yield
+        return
     try:
         sys.stdout.flush()
         saved = os.dup(fd)
@@ -83,6 +91,11 @@ def _quiet_stdout():
         _LIBC.fflush(None)  # C stdio buffers the messages; drop them before fd 1 comes back
         os.dup2(saved, fd)
         os.close(saved)
+
+
+def _clamp_to(m: float, v: float) -> float:
+    """``m`` clamped to the interval between 0 and ``v``."""
+    return min(max(m, v), 0.0) if v < 0.0 else max(min(m, v), 0.0)
 
 
 def _yaw(q: Sequence[float]) -> float:
@@ -123,7 +136,7 @@ class OmniBase:
         text, path, is_temp = self._urdf_source()
         self.model: UrdfModel = parse_urdf(text)
         self._check_frames()
-        flags = p.URDF_MERGE_FIXED_LINKS if merge_fixed_links else 0
+        flags = p.URDF_USE_INERTIA_FROM_FILE | (p.URDF_MERGE_FIXED_LINKS if merge_fixed_links else 0)
         try:
             with _quiet_stdout():
                 body = p.loadURDF(str(path), [0, 0, 0], [0, 0, 0, 1], flags=flags, physicsClientId=client)
@@ -199,7 +212,7 @@ class OmniBase:
 
     # -- episode control ---------------------------------------------------------------------------
     def reset(self, x: float, y: float, yaw: float) -> None:
-        """Teleport base_footprint to ``(x, y, yaw)`` on the floor; zero velocities and command."""
+        """Teleport base_footprint to ``(x, y, yaw)`` on the floor (z = 0); zero velocities and command."""
         for name, v in (("x", x), ("y", y), ("yaw", yaw)):
             if not math.isfinite(v):
                 raise ValueError(f"{name}: expected a finite number, got {v!r}")
@@ -228,11 +241,14 @@ class OmniBase:
 
     # -- physics loop ------------------------------------------------------------------------------
     def substep(self, dt: float) -> None:
-        """Call before each ``p.stepSimulation``: accel-limit the twist and impose it as base velocity.
+        """Call before each ``p.stepSimulation`` (exactly one per substep): accel-limit and impose the twist.
 
-        The limiter starts from the twist measured over the previous substep, so a base stopped by
-        an obstacle ramps up again from rest (like a wheel-speed controller with encoder feedback).
+        The limiter starts from the twist measured over the previous substep, clamped between 0 and
+        the previous command per axis: an obstacle that stopped the base makes it ramp up again from
+        rest (like a wheel-speed controller with encoder feedback), but a push never speeds it up.
         """
+        if not dt > 0.0:
+            raise ValueError(f"dt: must be > 0, got {dt!r}")
         c, body = self.client, self.body
         (x, y, z), (qx, qy, qz, qw) = p.getBasePositionAndOrientation(body, physicsClientId=c)
         yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
@@ -241,7 +257,9 @@ class OmniBase:
             c0, s0 = math.cos(yaw0), math.sin(yaw0)
             ddx, ddy = x - x0, y - y0
             dyaw = (yaw - yaw0 + math.pi) % (2.0 * math.pi) - math.pi
-            cur = se2_log_twist(c0 * ddx + s0 * ddy, -s0 * ddx + c0 * ddy, dyaw, self._sub_dt)
+            meas = se2_log_twist(c0 * ddx + s0 * ddy, -s0 * ddx + c0 * ddy, dyaw, self._sub_dt)
+            cur = (_clamp_to(meas[0], self._twist[0]), _clamp_to(meas[1], self._twist[1]),
+                   _clamp_to(meas[2], self._twist[2]))  # fmt: skip
         else:
             cur = self._twist
         vx, vy, wz = limit_twist_scalar(*cur, *self._target, self._lin_acc * dt, self._ang_acc * dt)

@@ -34,6 +34,7 @@ __all__ = [
     "OPTICAL_RPY",
     "BASE_CLEARANCE",
     "BASE_TOP",
+    "TILT_INERTIA_SCALE",
     "UrdfJoint",
     "UrdfModel",
     "build_urdf",
@@ -59,9 +60,12 @@ UPPER_RADIUS = 0.22  # m, radius of the upper base shell
 MAST_RADIUS = 0.09  # m
 BASE_MASS = 120.0  # kg, round base (Care-O-bot 4 base is ~ 150 kg with batteries)
 TORSO_MASS = 25.0  # kg
+# Roll/pitch inertia factor of base and torso: stands in for the wheel support the floating collision
+# shell lacks, so a side impact barely rocks the base before the upright correction acts.
+TILT_INERTIA_SCALE = 50.0
 WHEEL_WIDTH = 0.04  # m
 WHEEL_MASS = 1.5  # kg
-_FRAME_MASS = 0.01  # kg, massless-in-spirit frame links (PyBullet needs some inertia)
+_ROOT_MASS = 0.01  # kg, base_footprint (a zero-mass root would make PyBullet fix the body to the world)
 _NAME_RE = re.compile(r"^[A-Za-z0-9_]+$")
 
 _MATERIALS = {
@@ -130,8 +134,8 @@ def _inertial(mass: float, xyz: Sequence[float], ixx: float, iyy: float, izz: fl
     )
 
 
-def _cyl_inertial(mass: float, xyz: Sequence[float], r: float, h: float) -> str:
-    i_side = mass * (3 * r * r + h * h) / 12.0
+def _cyl_inertial(mass: float, xyz: Sequence[float], r: float, h: float, tilt: float = 1.0) -> str:
+    i_side = tilt * mass * (3 * r * r + h * h) / 12.0
     return _inertial(mass, xyz, i_side, i_side, 0.5 * mass * r * r)
 
 
@@ -155,8 +159,10 @@ def _collision(kind: str, dims: Sequence[float], xyz: Sequence[float], rpy: Sequ
     )
 
 
-def _frame_link(name: str, body: str = "") -> str:
-    inertial = _inertial(_FRAME_MASS, (0, 0, 0), 1e-6, 1e-6, 1e-6)
+def _frame_link(name: str, body: str = "", mass: float = 0.0) -> str:
+    # Frames under fixed joints are massless, so merging them leaves the root's inertial frame at the
+    # base_footprint origin (PyBullet's pose of a body is its root's inertial frame).
+    inertial = _inertial(mass, (0, 0, 0), 1e-6 * mass, 1e-6 * mass, 1e-6 * mass)
     return f'  <link name="{name}">\n{inertial}{body}  </link>\n'
 
 
@@ -208,14 +214,14 @@ def build_urdf(config: RobotConfig, mounts: Sequence[CameraMount]) -> str:
     for name, rgba in _MATERIALS.items():
         out.append(f'  <material name="{name}"><color rgba="{_vec(rgba)}"/></material>\n')
 
-    out.append(_frame_link(ROOT_LINK))
+    out.append(_frame_link(ROOT_LINK, mass=_ROOT_MASS))
     out.append(_joint("base_footprint_joint", "fixed", ROOT_LINK, BASE_LINK, (0, 0, 0)))
 
     # Round base: full-radius skirt, narrower upper shell, one collision cylinder for the whole base.
     h_skirt = skirt_top - BASE_CLEARANCE
     h_upper = BASE_TOP - skirt_top
     h_col = BASE_TOP - BASE_CLEARANCE
-    body = _cyl_inertial(BASE_MASS, (0, 0, BASE_CLEARANCE + h_col / 2), r_base, h_col)
+    body = _cyl_inertial(BASE_MASS, (0, 0, BASE_CLEARANCE + h_col / 2), r_base, h_col, TILT_INERTIA_SCALE)
     body += _visual("cylinder", (r_base, h_skirt), (0, 0, BASE_CLEARANCE + h_skirt / 2), (0, 0, 0), "dark")
     body += _visual("cylinder", (upper_r, h_upper), (0, 0, skirt_top + h_upper / 2), (0, 0, 0), "light")
     body += _collision("cylinder", (r_base, h_col), (0, 0, BASE_CLEARANCE + h_col / 2), (0, 0, 0))
@@ -249,7 +255,9 @@ def build_urdf(config: RobotConfig, mounts: Sequence[CameraMount]) -> str:
     if high:
         mast_top = max(m.xyz[2] for m in high) + 0.06
         h_mast = mast_top - BASE_TOP
-        torso += _cyl_inertial(TORSO_MASS, (0, 0, BASE_TOP + h_mast / 2), MAST_RADIUS, h_mast)
+        torso += _cyl_inertial(
+            TORSO_MASS, (0, 0, BASE_TOP + h_mast / 2), MAST_RADIUS, h_mast, TILT_INERTIA_SCALE
+        )
         torso += _visual("cylinder", (MAST_RADIUS, h_mast), (0, 0, BASE_TOP + h_mast / 2), (0, 0, 0), "light")
         torso += _collision("cylinder", (MAST_RADIUS, h_mast), (0, 0, BASE_TOP + h_mast / 2), (0, 0, 0))
         for m in high:

@@ -1,8 +1,9 @@
 """Choice of PyBullet renderer: TinyRenderer (CPU) or the EGL plugin (OpenGL, GPU or Mesa).
 
-"auto" picks the faster one on this machine, measured once and cached atomically in
-``$XDG_CACHE_HOME/lt_env/renderer.json`` (default ``~/.cache``), so every process on a machine
-renders with the same renderer and same-seed observations stay bit-identical across processes.
+"auto" picks the faster one on this machine at the camera's resolution, measured once and cached
+atomically in ``$XDG_CACHE_HOME/lt_env/renderer-<W>x<H>.json`` (default ``~/.cache``), so every
+process on a machine renders with the same renderer and same-seed observations stay bit-identical
+across processes.
 ``LT_ENV_RENDERER=tiny|egl`` overrides "auto"; an explicit "tiny"/"egl" overrides both.
 """
 
@@ -39,6 +40,7 @@ log = logging.getLogger(__name__)
 RENDERERS = ("tiny", "egl")
 ENV_VAR = "LT_ENV_RENDERER"
 _CACHE_VERSION = 1
+_EGL_MARGIN = 1.2  # EGL must be this many times faster to be chosen
 _BENCH_SIZES = ((640, 480), (128, 96))
 
 
@@ -65,7 +67,8 @@ def load_egl(client: int) -> bool:
     """Load the EGL renderer plugin into ``client``; False (with a warning) when it cannot load.
 
     Must run before the first body is created: bodies created earlier render but read -1 in the
-    EGL segmentation mask. Loading twice into one client is harmless (PyBullet returns the same id).
+    EGL segmentation mask. Once loaded, the plugin renders every ``getCameraImage`` of the client,
+    whatever renderer flag is passed. Loading twice is harmless (PyBullet returns the same id).
     """
     if p.getNumBodies(physicsClientId=client) > 0:
         raise RendererError(
@@ -84,13 +87,26 @@ def load_egl(client: int) -> bool:
     if plugin < 0:
         log.warning("EGL renderer plugin failed to load (id %d); using TinyRenderer", plugin)
         return False
+    # The first two EGL renders of a client come out brighter than all later ones (measured with
+    # Mesa llvmpipe); rendering them now, into the empty scene, makes every camera frame a pure
+    # function of the scene.
+    try:
+        for _ in range(2):
+            p.getCameraImage(8, 8, renderer=p.ER_BULLET_HARDWARE_OPENGL, physicsClientId=client)
+    except p.error as exc:
+        p.unloadPlugin(plugin, physicsClientId=client)
+        log.warning("EGL renderer plugin loaded but cannot render (%s); using TinyRenderer", exc)
+        return False
     return True
 
 
-def cache_path() -> Path:
-    """Where the measured renderer choice of this machine is cached."""
+def cache_path(size: tuple[int, int] = (640, 480)) -> Path:
+    """Where this machine's measured renderer choice for camera images of ``size`` is cached.
+
+    One file per size, each written once, so no process can overwrite a choice another one uses.
+    """
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "lt_env" / "renderer.json"
+    return Path(base) / "lt_env" / f"renderer-{size[0]}x{size[1]}.json"
 
 
 def _machine_key() -> dict[str, Any]:
@@ -117,24 +133,30 @@ def _bench_scene(client: int) -> None:
             box((0.2, 0.25, 0.2), (1.5 + 0.6 * i, -3.0 + 0.6 * j, 0.2 + 0.1 * (i % 3)))
 
 
-def _time_renderer(name: str, sizes: tuple[tuple[int, int], ...], repeats: int) -> dict[str, float]:
+def _time_renderer(name: str, sizes: tuple[tuple[int, int], ...], repeats: int) -> dict[str, Any]:
     client = p.connect(p.DIRECT)
     try:
         if name == "egl" and not load_egl(client):
             raise RendererError("EGL renderer plugin did not load")
         _bench_scene(client)
         view = p.computeViewMatrix((0.0, 0.0, 1.1), (5.0, 0.0, 0.3), (0.0, 0.0, 1.0))
-        times = {}
+        times: dict[str, Any] = {}
+        zbuf = None
         for w, h in sizes:
             proj = p.computeProjectionMatrixFOV(42.6, w / h, 0.05, 30.0)
             runs = []
             for i in range(repeats + 2):
                 t0 = time.perf_counter()
-                p.getCameraImage(w, h, view, proj, renderer=renderer_flag(name), shadow=0,
-                                 flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, physicsClientId=client)
+                zbuf = p.getCameraImage(w, h, view, proj, renderer=renderer_flag(name), shadow=0,
+                                        flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+                                        physicsClientId=client)[3]
                 if i >= 2:  # the first renders warm caches and (EGL) compile shaders
                     runs.append(time.perf_counter() - t0)
             times[f"{w}x{h}"] = float(np.median(runs))
+        # Finest step between depth-buffer values: 2^-16 means a 16-bit depth buffer.
+        levels = np.unique(np.asarray(zbuf, dtype=np.float64))
+        steps = np.diff(levels[levels < 1.0])
+        times["depth_step"] = float(steps[steps > 0].min()) if np.any(steps > 0) else None
         return times
     finally:
         p.disconnect(physicsClientId=client)
@@ -145,7 +167,8 @@ def measure_renderers(
 ) -> dict[str, Any]:
     """Median seconds per ``getCameraImage`` of each renderer on a test scene, in fresh DIRECT clients.
 
-    Returns ``{"tiny": {"640x480": s, ...}, "egl": {...} | None, "egl_error": str | None}``.
+    Returns ``{"tiny": {"640x480": s, ..., "depth_step": d}, "egl": {...} | None, "egl_error": str | None}``
+    where ``depth_step`` is the finest step seen in the [0, 1] depth buffer (2^-16 for 16 bits).
     """
     result: dict[str, Any] = {"tiny": _time_renderer("tiny", sizes, repeats), "egl": None, "egl_error": None}
     try:
@@ -155,12 +178,16 @@ def measure_renderers(
     return result
 
 
-def _choose(timings: dict[str, Any]) -> str:
-    """The faster renderer at the D435's 640x480 (the first benchmark size)."""
+def _choose(timings: dict[str, Any], size: tuple[int, int]) -> str:
+    """EGL when it renders ``size`` at least ``_EGL_MARGIN`` times faster than TinyRenderer, else tiny.
+
+    The margin keeps a near tie (timings on shared CPUs vary by ~20 %) on TinyRenderer, which needs no
+    plugin and keeps float32 depth.
+    """
     if timings.get("egl") is None:
         return "tiny"
-    key = next(iter(timings["tiny"]))
-    return "egl" if timings["egl"][key] < timings["tiny"][key] else "tiny"
+    key = f"{size[0]}x{size[1]}"
+    return "egl" if timings["egl"][key] * _EGL_MARGIN < timings["tiny"][key] else "tiny"
 
 
 def _read_cache(path: Path) -> dict[str, Any] | None:
@@ -199,23 +226,34 @@ def _write_cache(path: Path, data: dict[str, Any]) -> dict[str, Any]:
     return data
 
 
-def cached_choice(measure: bool = True) -> str | None:
-    """This machine's "auto" renderer from the cache, measuring and caching it first if ``measure``."""
-    path = cache_path()
+def cached_choice(size: tuple[int, int] = (640, 480), measure: bool = True) -> str | None:
+    """This machine's "auto" renderer for ``size`` from the cache, measuring and caching it if ``measure``."""
+    size = _check_size(size)
+    path = cache_path(size)
     data = _read_cache(path)
     if data is None and measure:
-        timings = measure_renderers()
-        choice = _choose(timings)
-        log.info("renderer benchmark %s -> %s (cached in %s)", timings, choice, path)
-        data = _write_cache(path, {"key": _machine_key(), "renderer": choice, "timings": timings,
+        timings = measure_renderers(sizes=(size,))
+        choice = _choose(timings, size)
+        log.info("renderer benchmark at %dx%d: %s -> %s (cached in %s)", *size, timings, choice, path)
+        data = _write_cache(path, {"key": _machine_key(), "size": list(size), "renderer": choice,
+                                   "timings": timings,
                                    "measured_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     return None if data is None else str(data["renderer"])
 
 
-def select_renderer(client: int, preference: str = "auto") -> str:
+def _check_size(size: tuple[int, int]) -> tuple[int, int]:
+    ok = len(size) == 2 and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v > 0
+                                for v in size)
+    if not ok:
+        raise RendererError(f"size: expected (width, height) as positive integers, got {size!r}")
+    return int(size[0]), int(size[1])
+
+
+def select_renderer(client: int, preference: str = "auto", size: tuple[int, int] = (640, 480)) -> str:
     """Resolve ``preference`` ("auto" | "tiny" | "egl") to "tiny" or "egl"; loads EGL into ``client``.
 
-    Call right after connecting, before creating bodies. EGL that fails to load falls back to
+    "auto" picks the faster renderer at the camera ``size`` (width, height): which one wins depends on
+    it. Call right after connecting, before creating bodies. EGL that fails to load falls back to
     "tiny" with a logged warning.
     """
     if preference not in ("auto", *RENDERERS):
@@ -228,7 +266,7 @@ def select_renderer(client: int, preference: str = "auto") -> str:
                 raise RendererError(f"{ENV_VAR}: expected 'tiny' or 'egl', got {os.environ[ENV_VAR]!r}")
             choice = env
         else:
-            choice = cached_choice() or "tiny"
+            choice = cached_choice(size) or "tiny"
     if choice == "egl" and not load_egl(client):
         return "tiny"
     return choice

@@ -118,7 +118,12 @@ class RGBDCamera:
         self.far = float(config.far)
         self._projection = projection_matrix(self.K, self.width, self.height, self.near, self.far, renderer)
         self._flag = _RENDERER_FLAGS[renderer]
-        self.noise = D435DepthNoise(config.noise, float(self.K[0, 0]))
+        # The stereo error depends on the depth imagers' focal length (87 deg HFOV) at the matcher's own
+        # resolution, not the colour K: at 640 px that is ~337 px, so sigma ~6 mm at 1 m with subpixel 0.1.
+        # A smaller render is a view of that stream, with the same per-pixel error.
+        hfov = math.radians(config.noise.stereo_hfov_deg)
+        self.stereo_fx = 0.5 * config.noise.stereo_width / math.tan(hfov / 2.0)
+        self.noise = D435DepthNoise(config.noise, self.stereo_fx)
         # Linearisation constants, float64: z = a / (far - b * d).
         self._a = self.far * self.near
         self._b = self.far - self.near
@@ -156,10 +161,14 @@ class RGBDCamera:
     def observe(
         self, T_world_optical: np.ndarray, rng: np.random.Generator | None, light: dict | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`render`, then the D435 noise on depth (skipped when ``rng`` is None or noise is off)."""
+        """:meth:`render`, then the D435 noise on depth (skipped when ``rng`` is None or noise is off).
+
+        Noisy readings that leave [min_depth, max_depth] read 0 too, so depth stays in its range.
+        """
         rgb, depth, seg = self.render(T_world_optical, light)
         if rng is not None and self.noise.config.enabled:
             depth = self.noise.apply(depth, rng)
+            depth[(depth < self._zmin) | (depth > self._zmax)] = 0.0
         return rgb, depth, seg
 
     def info(self, T_base_optical: np.ndarray) -> dict:

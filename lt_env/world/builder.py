@@ -1,15 +1,20 @@
 """PyBullet world of a scenario: bodies are created once by :meth:`World.build`, moved on every reset.
 
-All static objects (walls, racks, pillars, extinguishers, bins, floor lines) are links of ONE fixed
-multibody whose base is the floor: fewer bodies render faster in TinyRenderer and the segmentation
-mask (``ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX``: ``body + ((link + 1) << 24)``) still tells every
-object apart. Boxes, pallets and the forklift are separate mass-0 bodies so they can be moved or
-hidden; an absent one is parked at its own spot far under the floor (never rendered, never touched).
+All static objects (floor, walls, racks, pillars, extinguishers, bins, floor lines) are links of ONE
+fixed multibody with an empty base, so the segmentation mask must be rendered with
+``ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX`` (pixel = ``body + ((link + 1) << 24)``) to tell them
+apart. Boxes, pallets and the forklift are separate mass-0 bodies so they can be moved or hidden; an
+absent one is parked at its own spot far under the floor (never rendered, never touched). Every
+object is one textured mesh (flat colours through a palette texture), written once as OBJ + MTL so
+TinyRenderer and the EGL renderer both load it.
 """
 
 from __future__ import annotations
 
-import math
+import hashlib
+import os
+import tempfile
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,13 +23,11 @@ import pybullet as p
 from lt_env.scenario import Scenario
 from lt_env.world import meshes
 from lt_env.world.layout import (
-    CARDBOARD_TEXTURES,
-    PALETTE,
     Layout,
     ObjectSpec,
-    Part,
     Slot,
     box_pose_in_slot,
+    line_outline,
     nominal_layout,
     park_pose,
     pose7,
@@ -32,31 +35,74 @@ from lt_env.world.layout import (
     world_footprint,
     world_spec,
 )
+from lt_env.world.models import CARDBOARD_TEXTURES, PALETTE, Part
 from lt_env.world.textures import ensure_textures
 
-__all__ = ["MAX_EDGE", "World"]
+__all__ = ["MAX_EDGE", "WORLD_COLLISION_GROUP", "WORLD_COLLISION_MASK", "World", "mesh_cache_dir"]
 
 _MESH_KINDS = ("floor", "cardboard", "stripes")
 _TEXTURES = (*CARDBOARD_TEXTURES, "concrete.png", "stripes.png", "palette.png")
 _LINK_MASK = (1 << 24) - 1
+_DRAW_ORDER = ("rack", "pillar", "fire_extinguisher", "trash_bin", "floor_line", "wall", "floor", "ceiling")
+# World bodies never touch each other (boxes rest on boards without contact solving); anything in
+# another group (the robot: PyBullet's default group 1, mask -1) still collides with them.
+WORLD_COLLISION_GROUP = 2
+WORLD_COLLISION_MASK = -1 ^ WORLD_COLLISION_GROUP
 MAX_EDGE = 1.0  # m, longest mesh cell edge (TinyRenderer cost grows with triangles' screen bounding boxes)
+
+
+def mesh_cache_dir() -> Path:
+    """Folder of the generated OBJ meshes: ``$LT_ENV_MESH_CACHE`` or a per-user temp folder."""
+    d = os.environ.get("LT_ENV_MESH_CACHE")
+    return (
+        Path(d)
+        if d
+        else Path(tempfile.gettempdir()) / f"lt_env_meshes_{os.getuid() if hasattr(os, 'getuid') else 0}"
+    )
+
+
+def _obj_file(mesh: meshes.Mesh, texture: Path) -> Path:
+    """Write ``mesh`` (with an MTL naming ``texture``) once, named by content hash; return the OBJ path.
+
+    Files rather than vertex data because the EGL renderer only loads meshes from files; the texture
+    comes through the MTL so both renderers apply it without ``changeVisualShape``.
+    """
+    d = mesh_cache_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    tex = d / texture.name
+    if not tex.is_file() or tex.stat().st_size != texture.stat().st_size:
+        _atomic_write(tex, texture.read_bytes())
+    body = mesh.obj_text()
+    name = hashlib.sha1((texture.name + body).encode()).hexdigest()[:20]
+    obj, mtl = d / f"{name}.obj", d / f"{name}.mtl"
+    if not mtl.is_file():
+        _atomic_write(mtl, f"newmtl m\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nmap_Kd {texture.name}\n".encode())
+    if not obj.is_file():
+        _atomic_write(obj, f"mtllib {name}.mtl\nusemtl m\n{body}".encode())
+    return obj
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)  # parallel builders never see a half-written file
 
 
 class World:
     """The warehouse of one scenario inside one PyBullet client."""
 
-    def __init__(self, client: int, scenario: Scenario) -> None:
+    def __init__(self, client: int, scenario: Scenario, *, merge_static: bool = True) -> None:
         self.client = int(client)
         self.scenario = scenario
+        self.merge_static = bool(merge_static)  # False: one body per static object (for benchmarks)
         self.spec = world_spec(scenario)
         self._objects = self.spec.objects
         self._layout: Layout = nominal_layout(self.spec)
         self._built = False
-        self._static_body = -1
-        self._where: list[tuple[int, int]] = []  # object id -> (body, first link)
-        self._links: list[list[int]] = []  # object id -> all its links
+        self._static_bodies: list[int] = []
+        self._where: list[tuple[int, int]] = []  # object id -> (body, link); link -1 is a base
         self._movable: list[int] = [o.id for o in self._objects if o.cls != "static"]
-        self._textures: dict[str, int] = {}
+        self._tex_dir = Path()
         self._shape_cache: dict[Any, Any] = {}
         self.n_triangles: dict[int, int] = {}  # visual shape id -> triangles (for benchmarks)
 
@@ -65,23 +111,29 @@ class World:
         """Create every body once (idempotent); objects start at their nominal poses, boxes parked."""
         if self._built:
             return
-        tex_dir = ensure_textures(_TEXTURES)
-        for name in _TEXTURES:
-            self._textures[name] = p.loadTexture(str(tex_dir / name), physicsClientId=self.client)
-        statics = [o for o in self._objects if o.cls == "static" and o.category != "floor"]
-        floor = next(o for o in self._objects if o.category == "floor")
-        self._static_body = self._build_static(floor, statics)
+        self._tex_dir = ensure_textures(_TEXTURES)
         self._where = [(-1, -1)] * len(self._objects)
-        self._links = [[] for _ in self._objects]
-        self._where[floor.id] = (self._static_body, -1)
-        self._links[floor.id] = [-1]
-        for k, o in enumerate(statics):
-            self._where[o.id] = (self._static_body, k)
-            self._links[o.id] = [k]
+        # TinyRenderer draws in creation order and skips shading of fragments behind the depth buffer:
+        # small things first (boxes, pallets, forklift, racks, ...), the big walls and the floor last.
         for o in self._objects:
             if o.cls != "static":
                 self._where[o.id] = (self._build_movable(o), -1)
-                self._links[o.id] = [-1]
+        statics = sorted(
+            (o for o in self._objects if o.cls == "static"),
+            key=lambda o: (_DRAW_ORDER.index(o.category), o.id),
+        )
+        if self.merge_static:
+            self._static_bodies = [self._build_static(statics)]
+            for k, o in enumerate(statics):
+                self._where[o.id] = (self._static_bodies[0], k)
+        else:
+            for o in statics:
+                self._where[o.id] = (self._build_movable(o), -1)
+            self._static_bodies = [self._where[o.id][0] for o in statics]
+        for body, link in self._where:
+            p.setCollisionFilterGroupMask(
+                body, link, WORLD_COLLISION_GROUP, WORLD_COLLISION_MASK, physicsClientId=self.client
+            )
         self._built = True
         self._build_lut()
         self._apply(self._layout)
@@ -94,17 +146,25 @@ class World:
                 raise ValueError(f"part kind {parts[0].kind!r} must be an object's only part")
             q = parts[0]
             if q.kind == "cardboard":
-                return meshes.box(q.size, max_edge=MAX_EDGE), q.texture
+                return meshes.box(q.size, max_edge=MAX_EDGE, faces_kept=q.faces), q.texture
             if q.kind == "floor":
                 t = self.scenario.building.wall_thickness
-                return meshes.tiled_quad(q.size[0] + 2 * t, q.size[1] + 2 * t, self.scenario.building.floor_tile,
-                                         max_edge=MAX_EDGE), q.texture
-            return meshes.polyline_strip(q.points, q.size[0], q.closed, q.pos[2], max_edge=MAX_EDGE), q.texture
+                return meshes.tiled_quad(
+                    q.size[0] + 2 * t, q.size[1] + 2 * t, self.scenario.building.floor_tile, max_edge=MAX_EDGE
+                ), q.texture
+            return meshes.polyline_strip(
+                q.points, q.size[0], q.closed, q.pos[2], max_edge=MAX_EDGE
+            ), q.texture
         out = []
         for q in parts:
             uv = meshes.palette_uv(PALETTE.index(q.rgba))
             if q.kind == "box":
-                out.append(meshes.box(q.size, q.pos, q.rpy, max_edge=MAX_EDGE, uv=uv))
+                side = None if q.side_rgba is None else meshes.palette_uv(PALETTE.index(q.side_rgba))
+                out.append(
+                    meshes.box(
+                        q.size, q.pos, q.rpy, max_edge=MAX_EDGE, uv=uv, side_uv=side, faces_kept=q.faces
+                    )
+                )
             elif q.kind == "cylinder":
                 out.append(meshes.cylinder(q.size[0], q.size[2], q.pos, q.rpy, uv=uv))
             else:
@@ -112,10 +172,14 @@ class World:
         return meshes.merge(out), "palette.png"
 
     def _visual(self, parts: tuple[Part, ...]) -> tuple[int, str]:
+        """Visual shape id (cached per distinct parts) and its texture name."""
         key = ("v", parts)
         if key not in self._shape_cache:
             mesh, tex = self._mesh(parts)
-            vid = p.createVisualShape(p.GEOM_MESH, physicsClientId=self.client, **mesh.kwargs())
+            obj = _obj_file(mesh, self._tex_dir / tex)
+            vid = p.createVisualShape(
+                p.GEOM_MESH, fileName=str(obj), meshScale=[1.0, 1.0, 1.0], physicsClientId=self.client
+            )
             if vid < 0:
                 raise RuntimeError(f"PyBullet could not create a visual shape for {parts[0].kind!r}")
             self._shape_cache[key] = (vid, tex)
@@ -123,6 +187,7 @@ class World:
         return self._shape_cache[key]
 
     def _collision(self, parts: tuple[Part, ...]) -> int:
+        """Collision shape id (cached per distinct parts) of the colliding parts, -1 if none."""
         key = ("c", parts)
         if key in self._shape_cache:
             return self._shape_cache[key]
@@ -133,19 +198,28 @@ class World:
         elif solid[0].kind == "floor":
             t = self.scenario.building.wall_thickness
             he = [solid[0].size[0] / 2 + t, solid[0].size[1] / 2 + t, 0.05]
-            cid = p.createCollisionShape(p.GEOM_BOX, halfExtents=he, collisionFramePosition=[0, 0, -0.05],
-                                         physicsClientId=c)
+            cid = p.createCollisionShape(
+                p.GEOM_BOX, halfExtents=he, collisionFramePosition=[0, 0, -0.05], physicsClientId=c
+            )
         else:
             solid = tuple(Part("box", q.size, q.pos, q.rpy) if q.kind == "cardboard" else q for q in solid)
-            types, he, radii, lengths, pos, orn, _ = self._prims(solid)
-            cid = p.createCollisionShapeArray(shapeTypes=types, halfExtents=he, radii=radii, lengths=lengths,
-                                              collisionFramePositions=pos, collisionFrameOrientations=orn,
-                                              physicsClientId=c)
+            types, he, radii, lengths, pos, orn = self._prims(solid, c)
+            cid = p.createCollisionShapeArray(
+                shapeTypes=types,
+                halfExtents=he,
+                radii=radii,
+                lengths=lengths,
+                collisionFramePositions=pos,
+                collisionFrameOrientations=orn,
+                physicsClientId=c,
+            )
         self._shape_cache[key] = cid
         return cid
 
-    def _prims(self, parts):
-        types, he, radii, lengths, pos, orn, rgba = [], [], [], [], [], [], []
+    @staticmethod
+    def _prims(parts: tuple[Part, ...], client: int) -> tuple[list, ...]:
+        """Argument lists of ``createCollisionShapeArray`` for box and cylinder parts."""
+        types, he, radii, lengths, pos, orn = [], [], [], [], [], []
         for q in parts:
             if q.kind == "box":
                 types.append(p.GEOM_BOX)
@@ -160,22 +234,22 @@ class World:
             else:
                 raise ValueError(f"part kind {q.kind!r} cannot be combined with other parts")
             pos.append(list(q.pos))
-            orn.append(list(p.getQuaternionFromEuler(q.rpy)))
-            rgba.append(list(q.rgba))
-        return types, he, radii, lengths, pos, orn, rgba
+            orn.append(list(p.getQuaternionFromEuler(q.rpy, physicsClientId=client)))
+        return types, he, radii, lengths, pos, orn
 
-    def _build_static(self, floor: ObjectSpec, statics: list[ObjectSpec]) -> int:
+    def _build_static(self, statics: list[ObjectSpec]) -> int:
+        """One fixed multibody: an empty base at the origin, one link per static object."""
         c = self.client
         n = len(statics)
-        visuals = [self._visual(o.parts) for o in [floor, *statics]]
+        visuals = [self._visual(o.parts) for o in statics]
         body = p.createMultiBody(
             baseMass=0.0,
-            baseCollisionShapeIndex=self._collision(floor.parts),
-            baseVisualShapeIndex=visuals[0][0],
+            baseCollisionShapeIndex=-1,
+            baseVisualShapeIndex=-1,
             basePosition=[0.0, 0.0, 0.0],
             linkMasses=[0.0] * n,
             linkCollisionShapeIndices=[self._collision(o.parts) for o in statics],
-            linkVisualShapeIndices=[v for v, _ in visuals[1:]],
+            linkVisualShapeIndices=[v for v, _ in visuals],
             linkPositions=[[o.xy[0], o.xy[1], o.z] for o in statics],
             linkOrientations=[list(pose7(0, 0, 0, o.yaw)[3:]) for o in statics],
             linkInertialFramePositions=[[0.0, 0.0, 0.0]] * n,
@@ -187,38 +261,40 @@ class World:
         )
         if body < 0:
             raise RuntimeError("PyBullet could not create the static warehouse body")
-        for link, (_, tex) in zip(range(-1, n), visuals):
-            p.changeVisualShape(body, link, textureUniqueId=self._textures[tex], rgbaColor=[1, 1, 1, 1],
-                                physicsClientId=c)
         return body
 
     def _build_movable(self, o: ObjectSpec) -> int:
+        """A mass-0 body of its own for ``o``, at its current layout pose."""
         c = self.client
         pose = self._layout.poses[o.id]
-        vid, tex = self._visual(o.parts)
-        body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=self._collision(o.parts),
-                                 baseVisualShapeIndex=vid, basePosition=pose[:3].tolist(),
-                                 baseOrientation=pose[3:].tolist(), physicsClientId=c)
+        vid, _ = self._visual(o.parts)
+        body = p.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=self._collision(o.parts),
+            baseVisualShapeIndex=vid,
+            basePosition=pose[:3].tolist(),
+            baseOrientation=pose[3:].tolist(),
+            # A single rigid body, not a reduced-coordinate multibody that the solver steps every substep.
+            useMaximalCoordinates=True,
+            physicsClientId=c,
+        )
         if body < 0:
             raise RuntimeError(f"PyBullet could not create a body for {o.name}")
-        p.changeVisualShape(body, -1, textureUniqueId=self._textures[tex], rgbaColor=[1, 1, 1, 1], physicsClientId=c)
         return body
 
     def _build_lut(self) -> None:
-        bodies = sorted({b for b, _ in self._where})
-        n_links = {b: 0 for b in bodies}
-        for (b, _), links in zip(self._where, self._links):
-            n_links[b] = max(n_links[b], max(links) + 2)
-        self._lut_offset = np.full(max(bodies) + 1, -1, dtype=np.int64)
-        self._lut_len = np.zeros(max(bodies) + 1, dtype=np.int64)
-        total = 0
-        for b in bodies:
-            self._lut_offset[b], self._lut_len[b] = total, n_links[b]
-            total += n_links[b]
-        self._lut = np.full(total, -1, dtype=np.int32)
-        for oid, ((b, _), links) in enumerate(zip(self._where, self._links)):
-            for link in links:
-                self._lut[self._lut_offset[b] + link + 1] = oid
+        """Dense (body, link + 1) -> object id table; an extra last row and column read -1."""
+        n_rows = max(b for b, _ in self._where) + 1
+        n_cols = max(link for _, link in self._where) + 2
+        self._lut = np.full((n_rows + 1, n_cols + 1), -1, dtype=np.int32)
+        for oid, (b, link) in enumerate(self._where):
+            self._lut[b, link + 1] = oid
+        self._refresh_visible()
+
+    def _refresh_visible(self) -> None:
+        """Copy of the table with absent objects blanked out, so masks never show them."""
+        ids = self._lut
+        self._lut_visible = np.where((ids >= 0) & self._layout.present[np.maximum(ids, 0)], ids, -1).ravel()
 
     # ------------------------------------------------------------------ layout
     def reset(self, rng: np.random.Generator) -> None:
@@ -230,10 +306,14 @@ class World:
         self._layout = layout
         for oid in self._movable:
             self._move(oid, layout.poses[oid])
+        if self._built:
+            self._refresh_visible()
 
     def _move(self, oid: int, pose: np.ndarray) -> None:
         body, _ = self._where[oid]
-        p.resetBasePositionAndOrientation(body, pose[:3].tolist(), pose[3:].tolist(), physicsClientId=self.client)
+        p.resetBasePositionAndOrientation(
+            body, pose[:3].tolist(), pose[3:].tolist(), physicsClientId=self.client
+        )
 
     def _check_movable(self, oid: int) -> ObjectSpec:
         self._require_built()
@@ -254,6 +334,7 @@ class World:
         self._layout.poses[oid] = arr
         self._layout.slot_of[oid] = -1
         self._move(oid, arr)
+        self._refresh_visible()
 
     def set_base_pose(self, oid: int, x: float, y: float, yaw: float) -> None:
         """Put movable object ``oid`` on the floor at (x, y) with heading ``yaw`` (e.g. the forklift)."""
@@ -267,6 +348,7 @@ class World:
         self._layout.poses[oid] = park_pose(oid)
         self._layout.slot_of[oid] = -1
         self._move(oid, self._layout.poses[oid])
+        self._refresh_visible()
 
     def place_in_slot(self, oid: int, slot: int, shift: float = 0.0) -> None:
         """Put box ``oid`` into free shelf ``slot``, shifted by ``shift`` in [-1, 1] of the free width."""
@@ -304,24 +386,73 @@ class World:
 
     # ------------------------------------------------------------------ queries
     def objects(self) -> list[dict]:
-        """Ground-truth table: id, name, class, category, present, pose (x, y, z, qx, qy, qz, qw), by id."""
+        """Ground-truth table by id: id, name, class, category, present, pose (x, y, z, qx, qy, qz, qw).
+
+        Boxes also give ``slot`` (index or None), ``rack`` / ``level`` of that slot, ``variant`` (size
+        name) and ``size`` (m); other objects have None there.
+        """
         lay = self._layout
+        variants = self.scenario.boxes.variants
+        out = []
+        for o in self._objects:
+            slot = int(lay.slot_of[o.id])
+            s = self.spec.slots[slot] if slot >= 0 else None
+            out.append(
+                {
+                    "id": o.id,
+                    "name": o.name,
+                    "class": o.cls,
+                    "category": o.category,
+                    "present": bool(lay.present[o.id]),
+                    "pose": [float(v) for v in lay.poses[o.id]],
+                    "slot": slot if s is not None else None,
+                    "rack": s.rack_id if s is not None else None,
+                    "level": s.level if s is not None else None,
+                    "variant": variants[o.variant].name if o.variant >= 0 else None,
+                    "size": list(o.parts[0].size) if o.category == "box" else None,
+                }
+            )
+        return out
+
+    def slot_table(self) -> list[dict]:
+        """Shelf slots: id, rack (object id), level, width/depth/clear_height (m), pose on the board top."""
         return [
-            {"id": o.id, "name": o.name, "class": o.cls, "category": o.category,
-             "present": bool(lay.present[o.id]), "pose": [float(v) for v in lay.poses[o.id]]}
-            for o in self._objects
+            {
+                "id": s.index,
+                "rack": s.rack_id,
+                "level": s.level,
+                "width": s.width,
+                "depth": s.depth,
+                "clear_height": s.clear_height,
+                "pose": [float(v) for v in pose7(*s.pos, s.yaw)],
+            }
+            for s in self.spec.slots
         ]
 
     def footprints(self) -> list[dict]:
-        """Top-down footprints for the map picture; floor lines give their centre polyline and width."""
+        """Top-down footprints (world xy polygons) for the map picture.
+
+        A floor line's polygon is the outline of its strip; ``centerline``, ``closed`` and ``width``
+        describe the line itself.
+        """
         out = []
         for o in self._objects:
-            d = {"id": o.id, "category": o.category, "class": o.cls, "present": bool(self._layout.present[o.id])}
+            d = {
+                "id": o.id,
+                "category": o.category,
+                "class": o.cls,
+                "present": bool(self._layout.present[o.id]),
+            }
             if o.category == "floor_line":
                 q = o.parts[0]
-                d |= {"polygon": np.asarray(q.points, dtype=np.float64), "closed": q.closed, "width": q.size[0]}
+                d |= {
+                    "polygon": line_outline(q.points, q.size[0], q.closed),
+                    "centerline": np.asarray(q.points, dtype=np.float64),
+                    "closed": q.closed,
+                    "width": q.size[0],
+                }
             else:
-                d |= {"polygon": world_footprint(o, self._layout.poses[o.id]), "closed": True, "width": 0.0}
+                d["polygon"] = world_footprint(o, self._layout.poses[o.id])
             out.append(d)
         return out
 
@@ -331,38 +462,31 @@ class World:
         Pixels of no object (background, the robot, other bodies) and of absent objects read -1.
         """
         self._require_built()
-        s = np.asarray(seg, dtype=np.int64)
-        out = np.full(s.shape, -1, dtype=np.int32)
-        body = s & _LINK_MASK
-        link1 = s >> 24
-        ok = (s >= 0) & (body < self._lut_offset.size)
-        b = np.where(ok, body, 0)
-        ok &= (self._lut_offset[b] >= 0) & (link1 < self._lut_len[b])
-        ids = self._lut[np.where(ok, self._lut_offset[b] + link1, 0)]
-        ok &= ids >= 0
-        out[ok] = ids[ok]
-        absent = ~self._layout.present
-        out[(out >= 0) & absent[np.maximum(out, 0)]] = -1
-        return out
+        s = np.asarray(seg)
+        if s.dtype != np.int32:
+            s = s.astype(np.int32)
+        rows, cols = self._lut.shape
+        body = np.minimum(s & _LINK_MASK, rows - 1)  # background -1 -> 0xFFFFFF -> the -1 row
+        link1 = np.clip(s >> 24, 0, cols - 1)
+        return self._lut_visible[body * cols + link1]
 
     def object_id_of(self, body: int, link: int) -> int:
         """Object id of PyBullet ``body``/``link`` (-1 for the base), -1 if not an object of this world."""
         self._require_built()
-        if not 0 <= body < self._lut_offset.size or self._lut_offset[body] < 0:
+        rows, cols = self._lut.shape
+        if not (0 <= body < rows - 1 and -1 <= link < cols - 2):
             return -1
-        if not -1 <= link < self._lut_len[body] - 1:
-            return -1
-        return int(self._lut[self._lut_offset[body] + link + 1])
+        return int(self._lut[body, link + 1])
 
     def body_of(self, oid: int) -> tuple[int, int]:
-        """(body, first link) holding object ``oid``; link -1 is a body's base."""
+        """(body, link) holding object ``oid``; link -1 is a body's base."""
         self._require_built()
         return self._where[oid]
 
     def static_body_ids(self) -> list[int]:
-        """Bodies that never move (the merged static multibody)."""
+        """Bodies that never move (the merged static multibody, unless ``merge_static`` is False)."""
         self._require_built()
-        return [self._static_body]
+        return list(self._static_bodies)
 
     def body_ids(self) -> list[int]:
         """All bodies of the world, for collision checks."""
@@ -375,10 +499,5 @@ class World:
 
     def __repr__(self) -> str:
         n = len(self._objects)
-        return f"World(scenario={self.scenario.name!r}, objects={n}, slots={len(self.spec.slots)}, built={self._built})"
-
-
-def yaw_of(quat: Any) -> float:
-    """Heading (rad) of a quaternion (x, y, z, w)."""
-    x, y, z, w = quat
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        slots = len(self.spec.slots)
+        return f"World(scenario={self.scenario.name!r}, objects={n}, slots={slots}, built={self._built})"

@@ -14,79 +14,63 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from lt_env.world.models import (
+    BIN_RGBA,
+    BLACK_RGBA,
+    CARDBOARD_TEXTURES,
+    GUARD_RGBA,
+    NO_BOTTOM,
+    PILLAR_RGBA,
+    RED_RGBA,
+    WALL_RGBA,
+    Part,
+    forklift_parts,
+    pallet_parts,
+    rack_parts,
+)
+
 if TYPE_CHECKING:
     from lt_env.scenario import Scenario
 
 __all__ = [
     "CATEGORIES",
     "CLASS_OF",
-    "FORKLIFT_LENGTH",
-    "FORKLIFT_WIDTH",
-    "PALETTE",
     "Layout",
     "ObjectSpec",
-    "Part",
     "Slot",
     "WorldSpec",
     "box_corners",
-    "forklift_center",
     "pose7",
     "sample_layout",
+    "line_outline",
     "world_footprint",
     "world_spec",
     "yaw_quat",
 ]
 
 CATEGORIES = (
-    "floor", "wall", "rack", "pillar", "fire_extinguisher", "trash_bin", "floor_line", "pallet", "box", "forklift",
+    "floor",
+    "wall",
+    "ceiling",
+    "rack",
+    "pillar",
+    "fire_extinguisher",
+    "trash_bin",
+    "floor_line",
+    "pallet",
+    "box",
+    "forklift",
 )
-CLASS_OF = {c: "static" for c in CATEGORIES} | {"box": "semi_static", "pallet": "semi_static", "forklift": "dynamic"}
+CLASS_OF = {c: "static" for c in CATEGORIES} | {
+    "box": "semi_static",
+    "pallet": "semi_static",
+    "forklift": "dynamic",
+}
 
-FORKLIFT_LENGTH = 3.0  # m, chassis + forks
-FORKLIFT_WIDTH = 1.1  # m
 LINE_Z = 0.004  # m, floor markings float this far above the floor (no z-fighting)
 PARK_Z = -50.0  # m, absent objects are parked this far under the floor
 PARK_ORIGIN = (500.0, 500.0)  # m, first parking spot (far outside any building)
 PARK_PITCH = 2.0  # m, distance between parking spots
-
-# Colours (RGBA, 0..1).
-UPRIGHT_RGBA = (0.12, 0.27, 0.62, 1.0)  # blue pallet-rack uprights
-BEAM_RGBA = (0.93, 0.42, 0.06, 1.0)  # orange beams
-BOARD_RGBA = (0.68, 0.66, 0.62, 1.0)  # galvanised shelf boards
-WALL_RGBA = (0.80, 0.80, 0.76, 1.0)
-PILLAR_RGBA = (0.62, 0.62, 0.60, 1.0)
-GUARD_RGBA = (0.95, 0.78, 0.05, 1.0)  # yellow pillar guard
-RED_RGBA = (0.80, 0.05, 0.04, 1.0)
-BLACK_RGBA = (0.07, 0.07, 0.07, 1.0)
-BIN_RGBA = (0.15, 0.32, 0.22, 1.0)
-WOOD_RGBA = (0.76, 0.60, 0.40, 1.0)
-WOOD_DARK_RGBA = (0.60, 0.46, 0.30, 1.0)
-FORK_YELLOW_RGBA = (0.96, 0.72, 0.05, 1.0)
-GREY_RGBA = (0.30, 0.30, 0.32, 1.0)
-WHITE_RGBA = (1.0, 1.0, 1.0, 1.0)
-# Flat colours of the palette texture, one cell each (order = cell index, at most 64).
-PALETTE = (WHITE_RGBA, UPRIGHT_RGBA, BEAM_RGBA, BOARD_RGBA, WALL_RGBA, PILLAR_RGBA, GUARD_RGBA, RED_RGBA,
-           BLACK_RGBA, BIN_RGBA, WOOD_RGBA, WOOD_DARK_RGBA, FORK_YELLOW_RGBA, GREY_RGBA)
-
-
-@dataclass(frozen=True)
-class Part:
-    """One primitive of an object, in the object's frame.
-
-    ``kind``: "box" (``size`` full extents), "cylinder" (``size`` = (radius, radius, length), axis
-    along local z before ``rpy``), "cardboard" (textured box mesh), "floor" (textured plane of
-    ``size[:2]``) or "stripes" (textured polyline ``points`` of width ``size[0]``).
-    """
-
-    kind: str
-    size: tuple[float, float, float]
-    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    rgba: tuple[float, float, float, float] = WHITE_RGBA
-    texture: str | None = None  # file name in assets/textures/
-    collide: bool = True
-    points: tuple[tuple[float, float], ...] = ()
-    closed: bool = False
 
 
 @dataclass(frozen=True)
@@ -171,86 +155,40 @@ def _circle(radius: float, n: int = 12, center: tuple[float, float] = (0.0, 0.0)
     return np.stack([center[0] + radius * np.cos(a), center[1] + radius * np.sin(a)], axis=1)
 
 
-def forklift_center(position: tuple[float, float], yaw: float) -> tuple[float, float]:
-    """Centre of the forklift's footprint; the scenario's position is that centre."""
-    del yaw
-    return (float(position[0]), float(position[1]))
-
-
 class _Builder:
     """Accumulates ObjectSpecs with consecutive ids."""
 
     def __init__(self) -> None:
         self.objects: list[ObjectSpec] = []
 
-    def add(self, category: str, name: str, key: str, xy, z: float, yaw: float, parts, footprint,
-            variant: int = -1) -> int:
+    def add(
+        self,
+        category: str,
+        name: str,
+        key: str,
+        xy,
+        z: float,
+        yaw: float,
+        parts,
+        footprint,
+        variant: int = -1,
+    ) -> int:
         oid = len(self.objects)
-        self.objects.append(ObjectSpec(oid, category, name, key, (float(xy[0]), float(xy[1])), float(z),
-                                       float(yaw), tuple(parts), np.asarray(footprint, dtype=np.float64), variant))
+        self.objects.append(
+            ObjectSpec(
+                oid,
+                category,
+                name,
+                key,
+                (float(xy[0]), float(xy[1])),
+                float(z),
+                float(yaw),
+                tuple(parts),
+                np.asarray(footprint, dtype=np.float64),
+                variant,
+            )
+        )
         return oid
-
-
-def _rack_parts(r) -> tuple[list[Part], list[float]]:
-    """Uprights, beams and boards of one rack (frame: rack centre on the floor); board tops."""
-    L, D, u = r.length, r.depth, r.upright
-    parts = []
-    for sx in (-1, 1):
-        for sy in (-1, 1):
-            parts.append(Part("box", (u, u, r.height), (sx * (L - u) / 2, sy * (D - u) / 2, r.height / 2),
-                              rgba=UPRIGHT_RGBA))
-    tops = []
-    inner = L - 2 * u
-    beam_d = min(0.05, u)
-    for k in range(r.levels):
-        z0 = r.bottom + k * r.spacing  # board underside
-        parts.append(Part("box", (inner, D - 2 * beam_d, r.board_thickness), (0, 0, z0 + r.board_thickness / 2),
-                          rgba=BOARD_RGBA))
-        for sy in (-1, 1):
-            parts.append(Part("box", (inner, beam_d, r.beam_height),
-                              (0, sy * (D - beam_d) / 2, z0 + r.board_thickness - r.beam_height / 2),
-                              rgba=BEAM_RGBA))
-        tops.append(z0 + r.board_thickness)
-    return parts, tops
-
-
-def _pallet_parts(size) -> list[Part]:
-    """EUR-pallet look: top deck, 3 x 3 blocks, 3 bottom boards (frame: centre on the floor)."""
-    L, W, H = size
-    deck, bottom = 0.022 * H / 0.144, 0.022 * H / 0.144
-    block_h = H - deck - bottom
-    parts = [Part("box", (L, W, deck), (0, 0, H - deck / 2), rgba=WOOD_RGBA)]
-    bl, bw = min(0.145, L / 4), min(0.10, W / 4)
-    for ix in (-1, 0, 1):
-        for iy in (-1, 0, 1):
-            parts.append(Part("box", (bl, bw, block_h), (ix * (L - bl) / 2, iy * (W - bw) / 2, bottom + block_h / 2),
-                              rgba=WOOD_DARK_RGBA))
-    for iy in (-1, 0, 1):
-        parts.append(Part("box", (L, bw, bottom), (0, iy * (W - bw) / 2, bottom / 2), rgba=WOOD_RGBA))
-    return parts
-
-
-def _forklift_parts() -> list[Part]:
-    """A counterbalance forklift, forks along local +x (frame: footprint centre on the floor)."""
-    wheel = (0.25, 0.25, 0.2)
-    rpy_y = (math.pi / 2, 0.0, 0.0)  # cylinder axis along y
-    parts = [
-        Part("box", (1.9, 1.1, 0.6), (-0.55, 0, 0.45), rgba=FORK_YELLOW_RGBA),  # chassis
-        Part("box", (0.4, 1.1, 0.55), (-1.3, 0, 1.0), rgba=GREY_RGBA),  # counterweight
-        Part("box", (1.3, 1.06, 0.06), (-0.45, 0, 2.12), rgba=GREY_RGBA),  # overhead guard roof
-    ]
-    for x in (-1.05, 0.15):
-        for y in (-0.5, 0.5):
-            parts.append(Part("box", (0.06, 0.06, 1.37), (x, y, 1.435), rgba=GREY_RGBA))  # guard posts
-    for y in (-0.35, 0.35):
-        parts.append(Part("box", (0.1, 0.1, 2.2), (0.45, y, 1.2), rgba=GREY_RGBA))  # mast
-    parts.append(Part("box", (0.06, 0.9, 0.5), (0.53, 0, 0.4), rgba=BLACK_RGBA))  # carriage
-    for y in (-0.3, 0.3):
-        parts.append(Part("box", (1.0, 0.1, 0.05), (1.0, y, 0.06), rgba=BLACK_RGBA))  # forks
-    for x in (0.2, -1.1):
-        for y in (-0.45, 0.45):
-            parts.append(Part("cylinder", wheel, (x, y, 0.25), rpy=rpy_y, rgba=BLACK_RGBA))
-    return parts
 
 
 def _bbox_footprint(parts: list[Part]) -> np.ndarray:
@@ -264,7 +202,7 @@ def _pillar_accessories(p) -> tuple[tuple[float, float], tuple[float, float]]:
     """World xy of the extinguisher (on the pillar face) and of the trash bin (beside it)."""
     a = math.radians(p.side_deg)
     R = _rot(a)
-    ext = np.asarray(p.position) + R @ (p.size / 2 + 0.09, 0.0)
+    ext = np.asarray(p.position) + R @ (p.size / 2 + 0.11, 0.0)  # clear of the 2 cm guard
     bin_ = np.asarray(p.position) + R @ (p.size / 2 + 0.30, p.size / 2 + 0.30)
     return (float(ext[0]), float(ext[1])), (float(bin_[0]), float(bin_[1]))
 
@@ -276,26 +214,55 @@ def box_variant_of(index: int, shares: list[float]) -> int:
     return int(min(np.searchsorted(cum, u, side="right"), len(shares) - 1))
 
 
-CARDBOARD_TEXTURES = ("cardboard_0.png", "cardboard_1.png", "cardboard_2.png")
-
-
 def world_spec(s: Scenario) -> WorldSpec:
     """All objects and shelf slots of scenario ``s``; ids follow the scenario order, seed-independent."""
     b = _Builder()
     sx, sy = s.building.size
     bd = s.building
-    b.add("floor", "floor", "building.size", (0, 0), 0.0, 0.0,
-          [Part("floor", (sx, sy, 0.1), texture="concrete.png")], box_corners((0, 0), 0, sx, sy))
+    b.add(
+        "floor",
+        "floor",
+        "building.size",
+        (0, 0),
+        0.0,
+        0.0,
+        [Part("floor", (sx, sy, 0.1), texture="concrete.png")],
+        box_corners((0, 0), 0, sx, sy),
+    )
     t, h = bd.wall_thickness, bd.wall_height
-    walls = [("wall_south", (0, -sy / 2 - t / 2), (sx + 2 * t, t)), ("wall_north", (0, sy / 2 + t / 2), (sx + 2 * t, t)),
-             ("wall_west", (-sx / 2 - t / 2, 0), (t, sy)), ("wall_east", (sx / 2 + t / 2, 0), (t, sy))]
-    for name, xy, (lx, ly) in walls:
-        b.add("wall", name, "building.size", xy, 0.0, 0.0, [Part("box", (lx, ly, h), (0, 0, h / 2), rgba=WALL_RGBA)],
-              box_corners((0, 0), 0, lx, ly))
+    walls = [
+        ("wall_south", (0, -sy / 2 - t / 2), (sx + 2 * t, t), "+y"),
+        ("wall_north", (0, sy / 2 + t / 2), (sx + 2 * t, t), "-y"),
+        ("wall_west", (-sx / 2 - t / 2, 0), (t, sy), "+x"),
+        ("wall_east", (sx / 2 + t / 2, 0), (t, sy), "-x"),
+    ]
+    for name, xy, (lx, ly), inner in walls:  # the camera is always inside: draw the inner face and the top
+        b.add(
+            "wall",
+            name,
+            "building.size",
+            xy,
+            0.0,
+            0.0,
+            [Part("box", (lx, ly, h), (0, 0, h / 2), rgba=WALL_RGBA, faces=(inner, "+z"))],
+            box_corners((0, 0), 0, lx, ly),
+        )
+
+    # The roof: the bottom camera looks up, and a real hall has no sky (no depth reads invalid there).
+    b.add(
+        "ceiling",
+        "ceiling",
+        "building.size",
+        (0, 0),
+        0.0,
+        0.0,
+        [Part("box", (sx + 2 * t, sy + 2 * t, 0.1), (0, 0, h + 0.05), rgba=WALL_RGBA, faces=("-z",))],
+        box_corners((0, 0), 0, sx, sy),
+    )
 
     slots: list[Slot] = []
     for i, r in enumerate(s.racks):
-        parts, tops = _rack_parts(r)
+        parts, tops = rack_parts(r)
         fp = box_corners((0, 0), 0, r.length, r.depth)
         R = _rot(r.yaw)
         for m in range(r.count):
@@ -306,52 +273,127 @@ def world_spec(s: Scenario) -> WorldSpec:
                 for j in range(r.slots_per_level):
                     lx = -r.length / 2 + r.upright + (j + 0.5) * r.slot_width
                     p = xy + R @ (lx, 0.0)
-                    slots.append(Slot(len(slots), rid, k, (float(p[0]), float(p[1]), top), r.yaw,
-                                      r.slot_width, r.depth, r.clear_height))
+                    slots.append(
+                        Slot(
+                            len(slots),
+                            rid,
+                            k,
+                            (float(p[0]), float(p[1]), top),
+                            r.yaw,
+                            r.slot_width,
+                            r.depth,
+                            r.clear_height,
+                        )
+                    )
 
     for i, p in enumerate(s.pillars):
         g = p.size + 0.04
-        parts = [Part("box", (p.size, p.size, h), (0, 0, h / 2), rgba=PILLAR_RGBA),
-                 Part("box", (g, g, 1.0), (0, 0, 0.5), rgba=GUARD_RGBA)]
-        b.add("pillar", f"pillar_{i}", f"pillars[{i}].position", p.position, 0.0, 0.0, parts, box_corners((0, 0), 0, g, g))
+        parts = [
+            Part("box", (p.size, p.size, h), (0, 0, h / 2), rgba=PILLAR_RGBA, faces=NO_BOTTOM),
+            Part("box", (g, g, 1.0), (0, 0, 0.5), rgba=GUARD_RGBA, faces=NO_BOTTOM),
+        ]
+        b.add(
+            "pillar",
+            f"pillar_{i}",
+            f"pillars[{i}].position",
+            p.position,
+            0.0,
+            0.0,
+            parts,
+            box_corners((0, 0), 0, g, g),
+        )
     for i, p in enumerate(s.pillars):
         if p.extinguisher:
             xy, _ = _pillar_accessories(p)
-            parts = [Part("cylinder", (0.08, 0.08, 0.5), (0, 0, 0.95), rgba=RED_RGBA),
-                     Part("cylinder", (0.03, 0.03, 0.1), (0, 0, 1.25), rgba=BLACK_RGBA)]
-            b.add("fire_extinguisher", f"extinguisher_{i}", f"pillars[{i}].position", xy, 0.0,
-                  math.radians(p.side_deg), parts, _circle(0.08))
+            parts = [
+                Part("cylinder", (0.08, 0.08, 0.5), (0, 0, 0.95), rgba=RED_RGBA),
+                Part("cylinder", (0.03, 0.03, 0.1), (0, 0, 1.25), rgba=BLACK_RGBA),
+            ]
+            b.add(
+                "fire_extinguisher",
+                f"extinguisher_{i}",
+                f"pillars[{i}].position",
+                xy,
+                0.0,
+                math.radians(p.side_deg),
+                parts,
+                _circle(0.08),
+            )
     for i, p in enumerate(s.pillars):
         if p.trash_bin:
             _, xy = _pillar_accessories(p)
-            parts = [Part("cylinder", (0.25, 0.25, 0.7), (0, 0, 0.35), rgba=BIN_RGBA),
-                     Part("cylinder", (0.26, 0.26, 0.04), (0, 0, 0.71), rgba=BLACK_RGBA)]
+            parts = [
+                Part("cylinder", (0.25, 0.25, 0.7), (0, 0, 0.35), rgba=BIN_RGBA),
+                Part("cylinder", (0.26, 0.26, 0.04), (0, 0, 0.71), rgba=BLACK_RGBA),
+            ]
             b.add("trash_bin", f"trash_bin_{i}", f"pillars[{i}].position", xy, 0.0, 0.0, parts, _circle(0.26))
 
     for i, line in enumerate(s.floor_lines):
-        parts = [Part("stripes", (line.width, 0.0, 0.0), (0, 0, LINE_Z), texture="stripes.png", collide=False,
-                      points=line.points, closed=line.closed)]
-        b.add("floor_line", f"floor_line_{i}", f"floor_lines[{i}].points", (0, 0), 0.0, 0.0, parts,
-              np.asarray(line.points, dtype=np.float64))
+        parts = [
+            Part(
+                "stripes",
+                (line.width, 0.0, 0.0),
+                (0, 0, LINE_Z),
+                texture="stripes.png",
+                collide=False,
+                points=line.points,
+                closed=line.closed,
+            )
+        ]
+        b.add(
+            "floor_line",
+            f"floor_line_{i}",
+            f"floor_lines[{i}].points",
+            (0, 0),
+            0.0,
+            0.0,
+            parts,
+            np.asarray(line.points, dtype=np.float64),
+        )
 
-    pparts = _pallet_parts(s.pallet_size)
+    pparts = pallet_parts(s.pallet_size)
     for i, p in enumerate(s.pallets):
-        b.add("pallet", f"pallet_{i}", f"pallets[{i}].position", p.position, 0.0, math.radians(p.yaw_deg), pparts,
-              box_corners((0, 0), 0, s.pallet_size[0], s.pallet_size[1]))
+        b.add(
+            "pallet",
+            f"pallet_{i}",
+            f"pallets[{i}].position",
+            p.position,
+            0.0,
+            math.radians(p.yaw_deg),
+            pparts,
+            box_corners((0, 0), 0, s.pallet_size[0], s.pallet_size[1]),
+        )
 
     shares = [v.share for v in s.boxes.variants]
     for i in range(s.boxes.count):
         vi = box_variant_of(i, shares)
         size = s.boxes.variants[vi].size
         tex = CARDBOARD_TEXTURES[(i * 7 + vi) % len(CARDBOARD_TEXTURES)]
-        b.add("box", f"box_{i}", f"boxes.variants[{vi}]", PARK_ORIGIN, PARK_Z, 0.0,
-              [Part("cardboard", size, texture=tex)], box_corners((0, 0), 0, size[0], size[1]), variant=vi)
+        b.add(
+            "box",
+            f"box_{i}",
+            f"boxes.variants[{vi}]",
+            PARK_ORIGIN,
+            PARK_Z,
+            0.0,
+            [Part("cardboard", size, texture=tex, faces=NO_BOTTOM)],
+            box_corners((0, 0), 0, size[0], size[1]),
+            variant=vi,
+        )
 
     if s.forklift is not None:
         f = s.forklift
-        parts = _forklift_parts()
-        b.add("forklift", "forklift", "forklift.position", forklift_center(f.position, math.radians(f.yaw_deg)), 0.0,
-              math.radians(f.yaw_deg), parts, _bbox_footprint(parts))
+        parts = forklift_parts()
+        b.add(
+            "forklift",
+            "forklift",
+            "forklift.position",
+            f.position,
+            0.0,
+            math.radians(f.yaw_deg),
+            parts,
+            _bbox_footprint(parts),
+        )
     return WorldSpec(tuple(b.objects), tuple(slots))
 
 
@@ -364,6 +406,36 @@ def world_footprint(o: ObjectSpec, pose: np.ndarray | None = None) -> np.ndarray
         qx, qy, qz, qw = (float(v) for v in pose[3:7])
         yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     return o.footprint @ _rot(yaw).T + (x, y)
+
+
+def line_outline(points, width: float, closed: bool) -> np.ndarray:
+    """Outline (N, 2) of a polyline strip of ``width`` with mitred corners, to fill as one polygon.
+
+    A closed line gives its outer ring, a slit and the inner ring reversed, so a nonzero-winding fill
+    (matplotlib's) paints only the strip.
+    """
+    P = np.asarray(points, dtype=np.float64)
+    if closed:
+        prev_d = P - np.roll(P, 1, axis=0)
+        next_d = np.roll(P, -1, axis=0) - P
+    else:
+        d = np.diff(P, axis=0)
+        prev_d = np.vstack([d[:1], d])
+        next_d = np.vstack([d, d[-1:]])
+
+    def unit(v):
+        return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+    n_prev = unit(prev_d) @ np.array([[0.0, 1.0], [-1.0, 0.0]])  # left normals
+    n_next = unit(next_d) @ np.array([[0.0, 1.0], [-1.0, 0.0]])
+    m = unit(n_prev + n_next)
+    scale = width / 2.0 / np.maximum(np.einsum("ij,ij->i", m, n_next), 0.2)
+    left, right = P + m * scale[:, None], P - m * scale[:, None]
+    if not closed:
+        return np.vstack([left, right[::-1]])
+    area = 0.5 * np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
+    outer, inner = (right, left) if area > 0 else (left, right)
+    return np.vstack([outer, outer[:1], inner[:1], inner[::-1]])
 
 
 def park_pose(oid: int) -> np.ndarray:
@@ -387,7 +459,7 @@ def nominal_layout(spec: WorldSpec) -> Layout:
 
 
 def box_pose_in_slot(size, slot: Slot, shift: float, dx: float, dy: float, dyaw: float) -> np.ndarray:
-    """Pose of a box of ``size`` in ``slot``: shifted by ``shift`` in [-1, 1] of the free width plus jitter."""
+    """Pose of a box of ``size`` in ``slot``: shifted by ``shift`` (-1..1) of the free width, plus jitter."""
     ex = abs(math.cos(dyaw)) * size[0] / 2 + abs(math.sin(dyaw)) * size[1] / 2
     ey = abs(math.sin(dyaw)) * size[0] / 2 + abs(math.cos(dyaw)) * size[1] / 2
     if ex > slot.width / 2 or ey > slot.depth / 2:  # a rotated box would not fit: keep it straight

@@ -13,7 +13,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Mesh", "PALETTE_CELLS", "box", "cylinder", "merge", "palette_uv", "polyline_strip", "tiled_quad"]
+__all__ = [
+    "ALL_FACES",
+    "Mesh",
+    "PALETTE_CELLS",
+    "box",
+    "cylinder",
+    "merge",
+    "palette_uv",
+    "polyline_strip",
+    "tiled_quad",
+]
 
 PALETTE_CELLS = 8  # palette texture is PALETTE_CELLS x PALETTE_CELLS flat colour cells
 
@@ -29,8 +39,21 @@ class Mesh:
 
     def kwargs(self) -> dict[str, list]:
         """Arguments for ``p.createVisualShape(p.GEOM_MESH, **mesh.kwargs())``."""
-        return {"vertices": self.vertices.tolist(), "normals": self.normals.tolist(),
-                "uvs": self.uvs.tolist(), "indices": [int(i) for i in self.indices]}
+        return {
+            "vertices": self.vertices.tolist(),
+            "normals": self.normals.tolist(),
+            "uvs": self.uvs.tolist(),
+            "indices": [int(i) for i in self.indices],
+        }
+
+    def obj_text(self) -> str:
+        """Wavefront OBJ text (positions, UVs, normals, triangles) that every PyBullet renderer loads."""
+        lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in self.vertices]
+        lines += [f"vt {u:.6f} {v:.6f}" for u, v in self.uvs]
+        lines += [f"vn {x:.6f} {y:.6f} {z:.6f}" for x, y, z in self.normals]
+        tri = self.indices.reshape(-1, 3) + 1
+        lines += [f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}" for a, b, c in tri]
+        return "\n".join(lines) + "\n"
 
     @property
     def n_triangles(self) -> int:
@@ -69,13 +92,30 @@ def _grid(origin, du, dv, nu: int, nv: int, normal, uv_of) -> Mesh:
     return Mesh(v, n, uv, tri)
 
 
-def box(size, pos=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0), *, max_edge: float = 1.0,
-        uv: tuple[float, float] | None = None) -> Mesh:
-    """Closed box of full extents ``size``; constant ``uv`` (palette) or one [0, 1] square per face."""
+ALL_FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+
+def box(
+    size,
+    pos=(0.0, 0.0, 0.0),
+    rpy=(0.0, 0.0, 0.0),
+    *,
+    max_edge: float = 1.0,
+    uv: tuple[float, float] | None = None,
+    side_uv: tuple[float, float] | None = None,
+    faces_kept: tuple[str, ...] = ALL_FACES,
+) -> Mesh:
+    """Box of full extents ``size`` with the ``faces_kept`` sides (hidden ones can be left out).
+
+    Texture: constant ``uv`` (a palette cell; ``side_uv`` for the four vertical faces if given) or,
+    if ``uv`` is None, one [0, 1] square per face.
+    """
     h = np.asarray(size, dtype=np.float64) / 2.0
     faces = []
     for axis in range(3):
         for sign in (1.0, -1.0):
+            if f"{'+' if sign > 0 else '-'}{'xyz'[axis]}" not in faces_kept:
+                continue
             u_ax, v_ax = [(1, 2), (2, 0), (0, 1)][axis]
             if sign < 0:
                 u_ax, v_ax = v_ax, u_ax  # keep counter-clockwise winding seen from outside
@@ -85,17 +125,28 @@ def box(size, pos=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0), *, max_edge: float = 1.0
             nu = max(1, math.ceil(2 * h[u_ax] / max_edge))
             nv = max(1, math.ceil(2 * h[v_ax] / max_edge))
             if uv is None:
+
                 def uv_of(s, t):
                     return np.stack([s, t], axis=1)
             else:
-                def uv_of(s, t, _uv=uv):
+                face_uv = side_uv if (side_uv is not None and axis < 2) else uv
+
+                def uv_of(s, t, _uv=face_uv):
                     return np.tile(np.asarray(_uv, dtype=np.float64), (len(s), 1))
+
             faces.append(_grid(origin, e[u_ax] * 2 * h[u_ax], e[v_ax] * 2 * h[v_ax], nu, nv, n, uv_of))
     return _place(merge(faces), pos, rpy)
 
 
-def cylinder(radius: float, length: float, pos=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0), *,
-             uv: tuple[float, float], segments: int = 12) -> Mesh:
+def cylinder(
+    radius: float,
+    length: float,
+    pos=(0.0, 0.0, 0.0),
+    rpy=(0.0, 0.0, 0.0),
+    *,
+    uv: tuple[float, float],
+    segments: int = 12,
+) -> Mesh:
     """Closed cylinder along local z (centred), flat-coloured with palette ``uv``."""
     a = np.linspace(0.0, 2.0 * math.pi, segments, endpoint=False)
     ring = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)
@@ -107,8 +158,13 @@ def cylinder(radius: float, length: float, pos=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0
     side = np.stack([k, k1, k1 + segments, k, k1 + segments, k + segments], axis=1).reshape(-1)
     base = len(verts)
     caps_v = np.concatenate([ring * radius + z, ring * radius - z, [z, -z]])
-    caps_n = np.concatenate([np.tile([0, 0, 1.0], (segments, 1)), np.tile([0, 0, -1.0], (segments, 1)),
-                             [[0, 0, 1.0], [0, 0, -1.0]]])
+    caps_n = np.concatenate(
+        [
+            np.tile([0, 0, 1.0], (segments, 1)),
+            np.tile([0, 0, -1.0], (segments, 1)),
+            [[0, 0, 1.0], [0, 0, -1.0]],
+        ]
+    )
     ct, cb = base + 2 * segments, base + 2 * segments + 1
     top = np.stack([np.full(segments, ct), base + k, base + k1], axis=1).reshape(-1)
     bot = np.stack([np.full(segments, cb), base + segments + k1, base + segments + k], axis=1).reshape(-1)
@@ -125,8 +181,15 @@ def tiled_quad(lx: float, ly: float, tile: float, z: float = 0.0, *, max_edge: f
     def uv_of(s, t):
         return np.stack([s * lx / tile, t * ly / tile], axis=1)
 
-    return _grid(np.array([-lx / 2, -ly / 2, z]), np.array([lx, 0, 0.0]), np.array([0, ly, 0.0]), nu, nv,
-                 (0, 0, 1.0), uv_of)
+    return _grid(
+        np.array([-lx / 2, -ly / 2, z]),
+        np.array([lx, 0, 0.0]),
+        np.array([0, ly, 0.0]),
+        nu,
+        nv,
+        (0, 0, 1.0),
+        uv_of,
+    )
 
 
 def polyline_strip(points, width: float, closed: bool, z: float, *, max_edge: float = 1.0) -> Mesh:
@@ -135,7 +198,7 @@ def polyline_strip(points, width: float, closed: bool, z: float, *, max_edge: fl
     if closed:
         pts.append(pts[0])
     parts = []
-    for a, b in zip(pts[:-1], pts[1:]):
+    for a, b in zip(pts[:-1], pts[1:], strict=False):
         d = (b - a) / np.linalg.norm(b - a)
         nrm = np.array([-d[1], d[0], 0.0]) * width
         a2, b2 = a - d * width / 2, b + d * width / 2
@@ -153,9 +216,12 @@ def polyline_strip(points, width: float, closed: bool, z: float, *, max_edge: fl
 def merge(meshes: list[Mesh]) -> Mesh:
     """One mesh holding all ``meshes``."""
     offs = np.cumsum([0] + [len(m.vertices) for m in meshes[:-1]])
-    return Mesh(np.concatenate([m.vertices for m in meshes]), np.concatenate([m.normals for m in meshes]),
-                np.concatenate([m.uvs for m in meshes]),
-                np.concatenate([m.indices + o for m, o in zip(meshes, offs)]).astype(np.int64))
+    return Mesh(
+        np.concatenate([m.vertices for m in meshes]),
+        np.concatenate([m.normals for m in meshes]),
+        np.concatenate([m.uvs for m in meshes]),
+        np.concatenate([m.indices + o for m, o in zip(meshes, offs, strict=True)]).astype(np.int64),
+    )
 
 
 def _place(m: Mesh, pos, rpy) -> Mesh:

@@ -13,9 +13,17 @@ import numpy as np
 from PIL import Image
 
 from lt_env.paths import asset_path
-from lt_env.world.layout import PALETTE
+from lt_env.world.models import PALETTE
 
-__all__ = ["TEXTURE_SEED", "cardboard", "concrete", "ensure_textures", "generate_textures", "palette", "stripes"]
+__all__ = [
+    "TEXTURE_SEED",
+    "cardboard",
+    "concrete",
+    "ensure_textures",
+    "generate_textures",
+    "palette",
+    "stripes",
+]
 
 TEXTURE_SEED = 20210401  # fixed, so the committed PNGs can be reproduced bit for bit
 _SIZE = 128  # px, side of every texture
@@ -48,8 +56,8 @@ def cardboard(rng: np.random.Generator, base: tuple[int, int, int]) -> np.ndarra
     img *= np.minimum(edge[:, None], edge[None, :])[..., None]
     if rng.random() < 0.7:  # a white shipping label on most boxes
         y0, x0 = int(n * 0.12), int(n * 0.64)
-        img[y0:y0 + 22, x0:x0 + 34] = 232
-        img[y0 + 4:y0 + 18:4, x0 + 4:x0 + 30] = 60  # printed lines
+        img[y0 : y0 + 22, x0 : x0 + 34] = 232
+        img[y0 + 4 : y0 + 18 : 4, x0 + 4 : x0 + 30] = 60  # printed lines
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
@@ -81,7 +89,7 @@ def palette(colors) -> np.ndarray:
     img = np.zeros((PALETTE_CELLS * cell, PALETTE_CELLS * cell, 3), dtype=np.uint8)
     for k, rgba in enumerate(colors):
         r, c = divmod(k, PALETTE_CELLS)
-        img[r * cell:(r + 1) * cell, c * cell:(c + 1) * cell] = np.round(np.asarray(rgba[:3]) * 255)
+        img[r * cell : (r + 1) * cell, c * cell : (c + 1) * cell] = np.round(np.asarray(rgba[:3]) * 255)
     return img
 
 

@@ -1,7 +1,9 @@
 """Point-cloud segmentation: VCCS supervoxels + Verdoja et al. merging, and two baselines.
 
 ``SupervoxelSegmenter(**params).segment(points, colors) -> labels`` (one int per point, -1 = none);
-colours are uint8 RGB (0..255) or floats in [0, 1].
+colours are uint8 RGB (0..255) or floats in [0, 1]. ``segment(..., return_info=True)`` also returns the
+supervoxel label of each point and per-stage timings (also kept in ``last_timings``). The baselines
+``PlaneClusterSegmenter`` and ``RegionGrowingSegmenter`` share the ``segment(points, colors)`` call.
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from .supervoxel_segmenter import _check_positive, prepare_inputs
-from .vccs import _smallest_eigvec, voxelize
+from .voxel_grid import _smallest_eigvec, voxelize
 
 __all__ = ["PlaneClusterSegmenter", "RegionGrowingSegmenter"]
 
@@ -90,10 +90,9 @@ class PlaneClusterSegmenter:
         if nrm.shape[0] == 0:
             return np.zeros(n, bool)
         best, best_cnt = None, -1
-        for s in range(0, nrm.shape[0], 32):
-            d = np.abs((xyz[None, :, :] - p0[s:s + 32, None, :]) @ np.zeros(3) if False else
-                       np.einsum("kj,nj->kn", nrm[s:s + 32], xyz) - np.sum(nrm[s:s + 32] * p0[s:s + 32],
-                                                                              axis=1)[:, None])
+        offsets = np.sum(nrm * p0, axis=1)
+        for s in range(0, nrm.shape[0], 32):  # plane distances of all points, 32 hypotheses at a time
+            d = np.abs(nrm[s:s + 32] @ xyz.T - offsets[s:s + 32, None])
             cnt = (d < self.distance_threshold).sum(axis=1)
             j = int(np.argmax(cnt))
             if cnt[j] > best_cnt:

@@ -23,10 +23,11 @@ from __future__ import annotations
 import heapq
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
-from .colour import LAB_RANGE, RGB_RANGE, ciede2000, rgb_to_lab
-from .vccs import plane_normal
+from .colour import LAB_RANGE, RGB_RANGE, ciede2000_scalar, lab_scalar
+from .voxel_grid import plane_normal
 
 __all__ = ["MergeResult", "RegionMerger"]
 
@@ -42,6 +43,37 @@ class MergeResult:
     n_merges: int
     lambda_used: float | None
     merge_weights: np.ndarray  # weight of each merge, in order
+    region_centroid: np.ndarray  # (R, 3)
+    region_normal: np.ndarray  # (R, 3)
+    region_rgb: np.ndarray  # (R, 3) mean voxel colour, 0..255
+
+
+@nb.njit(cache=True)
+def _pair_deltas(i, j, rgb, lab, cen, nrm, rgb_space, convex):
+    """Colour and geometric distances of region pairs (i[k], j[k]), i[k] < j[k]."""
+    n = i.shape[0]
+    dc = np.empty(n)
+    dg = np.empty(n)
+    for k in range(n):
+        a, b = i[k], j[k]
+        if rgb_space:
+            dc[k] = np.sqrt(np.sum((rgb[a] - rgb[b]) ** 2)) / RGB_RANGE
+        else:
+            de = ciede2000_scalar(lab[a, 0], lab[a, 1], lab[a, 2], lab[b, 0], lab[b, 1], lab[b, 2])
+            dc[k] = de / LAB_RANGE
+        c = cen[a] - cen[b]
+        c = c / np.sqrt(np.sum(c * c))
+        n1, n2 = nrm[a], nrm[b]
+        cos1 = np.sum(n1 * c)
+        cos2 = np.sum(n2 * c)
+        cx = n1[1] * n2[2] - n1[2] * n2[1]
+        cy = n1[2] * n2[0] - n1[0] * n2[2]
+        cz = n1[0] * n2[1] - n1[1] * n2[0]
+        d = (np.sqrt(cx * cx + cy * cy + cz * cz) + abs(cos1) + abs(cos2)) / 3.0
+        if convex and cos1 >= cos2:
+            d *= 0.5
+        dg[k] = d
+    return dc, dg
 
 
 class RegionMerger:
@@ -66,26 +98,9 @@ class RegionMerger:
         self.viewpoint = np.asarray(viewpoint, np.float64)
 
     # ----------------------------------------------------------------------------------------------
-    def _colour_dist(self, i: int | np.ndarray, j: np.ndarray) -> np.ndarray:
-        if self.rgb_color_space:
-            return np.linalg.norm(self._rgb[i] - self._rgb[j], axis=-1) / RGB_RANGE
-        return ciede2000(self._lab[i], self._lab[j]) / LAB_RANGE
-
-    def _geom_dist(self, i: int | np.ndarray, j: np.ndarray) -> np.ndarray:
-        n1, n2 = self._nrm[i], self._nrm[j]
-        c = self._cen[i] - self._cen[j]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            c = c / np.linalg.norm(c, axis=-1, keepdims=True)
-            cos1 = np.sum(n1 * c, axis=-1)
-            cos2 = np.sum(n2 * c, axis=-1)
-            d = (np.linalg.norm(np.cross(n1, n2), axis=-1) + np.abs(cos1) + np.abs(cos2)) / 3.0
-        if self.convexity_criterion:
-            d = np.where(cos1 >= cos2, 0.5 * d, d)
-        return d
-
     def _deltas(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        lo, hi = np.minimum(a, b), np.maximum(a, b)
-        return self._colour_dist(lo, hi), self._geom_dist(lo, hi)
+        return _pair_deltas(np.minimum(a, b), np.maximum(a, b), self._rgb, self._lab, self._cen, self._nrm,
+                            self.rgb_color_space, self.convexity_criterion)
 
     def _combine(self, dc: np.ndarray, dg: np.ndarray) -> np.ndarray:
         if self.equalization:
@@ -110,19 +125,21 @@ class RegionMerger:
               centroid_xyz: np.ndarray, centroid_normal: np.ndarray, adjacency: np.ndarray) -> MergeResult:
         """Merge K supervoxels given per-voxel labels (-1 = none), voxel data and (E, 2) adjacency."""
         k = centroid_xyz.shape[0]
-        lab = voxel_labels
-        ok = lab >= 0
-        cnt = np.bincount(lab[ok], minlength=k).astype(np.float64)
-        s1 = np.zeros((k, 3))
-        np.add.at(s1, lab[ok], voxel_xyz[ok])
-        s2 = np.zeros((k, 3, 3))
-        np.add.at(s2, lab[ok], voxel_xyz[ok, :, None] * voxel_xyz[ok, None, :])
-        srgb = np.zeros((k, 3))
-        np.add.at(srgb, lab[ok], np.floor(voxel_rgb[ok]))  # voxel colours are stored as uint8 in PCL
+        ok = voxel_labels >= 0
+        lab = voxel_labels[ok]
+        x = np.asarray(voxel_xyz, np.float64)[ok]
+        rgb8 = np.floor(np.asarray(voxel_rgb, np.float64)[ok])  # PCL stores voxel colours as uint8
+        cnt = np.bincount(lab, minlength=k).astype(np.float64)
+        s1 = np.stack([np.bincount(lab, x[:, a], minlength=k) for a in range(3)], axis=1)
+        s2 = np.empty((k, 3, 3))
+        for a in range(3):
+            for b in range(a, 3):
+                s2[:, a, b] = s2[:, b, a] = np.bincount(lab, x[:, a] * x[:, b], minlength=k)
+        srgb = np.stack([np.bincount(lab, rgb8[:, a], minlength=k) for a in range(3)], axis=1)
         self._cnt, self._s1, self._s2, self._srgb = cnt, s1, s2, srgb
         with np.errstate(invalid="ignore", divide="ignore"):
             self._rgb = srgb / cnt[:, None]
-        self._lab = rgb_to_lab(self._rgb)
+        self._lab = np.array([lab_scalar(*c) for c in self._rgb]).reshape(-1, 3)
         self._cen = np.asarray(centroid_xyz, np.float64).copy()
         self._nrm = np.asarray(centroid_normal, np.float64).copy()
 
@@ -172,7 +189,7 @@ class RegionMerger:
             s2[a] += s2[b]
             srgb[a] += srgb[b]
             self._rgb[a] = srgb[a] / cnt[a]
-            self._lab[a] = rgb_to_lab(self._rgb[a])
+            self._lab[a] = lab_scalar(*self._rgb[a])
             self._cen[a] = s1[a] / cnt[a]
             plane_normal(cnt[a], s1[a], s2[a], self._cen[a], self.viewpoint, out)
             self._nrm[a] = out
@@ -199,4 +216,5 @@ class RegionMerger:
         roots, region_of = np.unique(parent, return_inverse=True)
         return MergeResult(region_of=region_of.astype(np.int64), n_regions=int(roots.shape[0]),
                            n_merges=len(weights), lambda_used=lambda_used,
-                           merge_weights=np.asarray(weights))
+                           merge_weights=np.asarray(weights), region_centroid=self._cen[roots].copy(),
+                           region_normal=self._nrm[roots].copy(), region_rgb=self._rgb[roots].copy())

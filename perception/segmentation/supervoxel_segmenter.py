@@ -82,7 +82,11 @@ class SupervoxelSegmenter:
     """VCCS + Verdoja et al. merging; defaults are the thesis's best values (Tables 4.4, 4.5 var. 1).
 
     Points should be in the camera frame (z forward) like PCL assumes: normals are flipped towards
-    ``viewpoint`` and ``use_single_camera_transform`` voxelises in (x/z, y/z, log z).
+    ``viewpoint`` and ``use_single_camera_transform`` voxelises in (x/z, y/z, log z) (PCL's default for
+    organised clouds and the Verdoja et al. tool's default; off here because clouds arrive as (N, 3)).
+    ``lambda_`` is the manual lambda, used when both ``adapt_lambda`` and ``equalization`` are False.
+    A point gets -1 when it or its colour is not finite, or when its voxel joined no supervoxel (PCL's
+    label 0: voxels no seed reached). There is no minimum number of points per voxel.
     """
 
     def __init__(self, voxel_resolution: float = 0.015, seed_resolution: float = 0.75,
@@ -120,7 +124,7 @@ class SupervoxelSegmenter:
         self.last_info: SegmentationInfo | None = None
 
     def supervoxels(self, points: object, colors: object) -> VCCSResult:
-        """Stage 1 only: VCCS on the valid points (labels refer to the valid subset's grid)."""
+        """Stage 1 only: VCCS; ``point_labels`` has one entry per input point (-1 = no supervoxel)."""
         p, c = prepare_inputs(points, colors)
         return supervoxel_clustering(p, c, self.voxel_resolution, self.seed_resolution,
                     self.color_importance, self.spatial_importance, self.normal_importance,

@@ -10,7 +10,7 @@ changes:
   - action: remove
     select: {category: box, rack: 2, level: [0, 1]}
     trigger: {every: 2, probability: 0.1}
-  # ... and a quarter of the missing boxes come back home in the sessions between.
+  # ... and in the sessions between, missing boxes come back home (as many as a quarter of all boxes).
   - action: appear
     select: {category: box}
     trigger: {every: 2, start: 3, fraction: 0.25}

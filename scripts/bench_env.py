@@ -1,0 +1,164 @@
+#!/usr/bin/env python
+"""Benchmark of the env's hot path: steps/s per profile, as a ratio to bare PyBullet work of the same scene.
+
+Profiles: ``d435`` (2 cameras 640x480 RGB-D), ``rl`` (2 cameras 128x96) and ``blind`` (no cameras).
+The baseline, measured in the same run on the same env and robot pose, is the bare ``getCameraImage``
+calls of the same cameras (same matrices, flags and light) for camera profiles and the bare
+``stepSimulation`` substeps for ``blind``; ratio = baseline time / env step time (1.0 = no overhead).
+Also: RSS before/after 10k blind steps, and the cost of ``reset()`` in env steps.
+
+    python scripts/bench_env.py [--quick] [--renderer tiny|egl|auto] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import gymnasium as gym  # noqa: E402
+
+import lt_env  # noqa: E402,F401
+from lt_env.sensors.camera_model import view_matrix  # noqa: E402
+from lt_env.sensors.rgbd_camera import _light_kwargs  # noqa: E402
+
+PROFILES = {
+    "d435": {"width": 640, "height": 480},
+    "rl": {"width": 128, "height": 96},
+    "blind": {"cameras": []},
+}
+
+
+def rss_mb() -> float:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def timed(fn, n: int, batches: int) -> float:
+    """Median over ``batches`` of the mean seconds per call of ``fn`` over ``n`` calls."""
+    out = []
+    for _ in range(batches):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        out.append((time.perf_counter() - t0) / n)
+    return statistics.median(out)
+
+
+def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) -> dict:
+    env = gym.make("LTWarehouse-v0", renderer=renderer, **kwargs).unwrapped
+    try:
+        env.reset(seed=0)
+        action = np.array([0.0, 0.0, 0.0], dtype=np.float32)  # stand still: the same view every step
+        for _ in range(3):
+            env.step(action)
+        step_s = timed(lambda: env.step(action), n, batches)
+        c = env.client
+        if env.cameras:
+            calls = []
+            for cam_name, cam in env.cameras.items():
+                view = view_matrix(env.robot.T_world_link(f"camera_{cam_name}_optical_frame"))
+                calls.append((cam, view))
+            light = _light_kwargs(None)
+
+            def bare():
+                for cam, view in calls:
+                    p.getCameraImage(cam.width, cam.height, viewMatrix=view, projectionMatrix=cam._projection,
+                                     renderer=cam._flag, flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+                                     physicsClientId=c, **light)
+
+            baseline = "getCameraImage x%d" % len(calls)
+        else:
+            substeps = env._substeps
+
+            def bare():
+                for _ in range(substeps):
+                    p.stepSimulation(physicsClientId=c)
+
+            baseline = "stepSimulation x%d" % substeps
+        base_s = timed(bare, n, batches)
+        return {
+            "profile": name,
+            "renderer": env.renderer,
+            "env_steps_per_s": 1.0 / step_s,
+            "env_step_ms": step_s * 1e3,
+            "baseline": baseline,
+            "baseline_ms": base_s * 1e3,
+            "ratio": base_s / step_s,
+        }
+    finally:
+        env.close()
+
+
+def bench_memory(steps: int) -> dict:
+    env = gym.make("LTWarehouse-v0", cameras=[]).unwrapped
+    try:
+        env.reset(seed=0)
+        rng = np.random.default_rng(0)
+        actions = rng.uniform(-1, 1, (steps, 3)).astype(np.float32)
+        for a in actions[:200]:
+            env.step(a)
+        before = rss_mb()
+        t0 = time.perf_counter()
+        for i, a in enumerate(actions):
+            env.step(a)
+            if i % 1000 == 999:
+                env.reset()
+        wall = time.perf_counter() - t0
+        after = rss_mb()
+        return {"steps": steps, "rss_before_mb": before, "rss_after_mb": after, "growth_mb": after - before,
+                "steps_per_s": steps / wall}
+    finally:
+        env.close()
+
+
+def bench_reset(renderer: str, n: int) -> dict:
+    env = gym.make("LTWarehouse-v0", renderer=renderer, **PROFILES["rl"]).unwrapped
+    try:
+        env.reset(seed=0)
+        zero = np.zeros(3, dtype=np.float32)
+        step_s = timed(lambda: env.step(zero), 20, 3)
+        reset_s = timed(lambda: env.reset(), n, 3)
+        return {"reset_ms": reset_s * 1e3, "step_ms": step_s * 1e3, "reset_in_steps": reset_s / step_s}
+    finally:
+        env.close()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run)")
+    ap.add_argument("--renderer", default="auto", choices=["auto", "tiny", "egl"])
+    ap.add_argument("--memory-steps", type=int, default=10_000)
+    ap.add_argument("--json", type=Path, default=None, help="also write the figures to this file")
+    args = ap.parse_args()
+    reps = {"d435": (5, 5), "rl": (30, 5), "blind": (500, 5)}
+    if args.quick:
+        reps = {"d435": (2, 3), "rl": (10, 3), "blind": (100, 3)}
+    results = [bench_profile(name, kw, *reps[name], renderer=args.renderer) for name, kw in PROFILES.items()]
+    print(f"{'profile':8} {'renderer':8} {'steps/s':>9} {'step ms':>9} {'baseline':>22} {'base ms':>9} {'ratio':>6}")
+    for r in results:
+        print(f"{r['profile']:8} {r['renderer']:8} {r['env_steps_per_s']:9.1f} {r['env_step_ms']:9.3f} "
+              f"{r['baseline']:>22} {r['baseline_ms']:9.3f} {r['ratio']:6.3f}")
+    mem = bench_memory(1000 if args.quick else args.memory_steps)
+    print(f"memory: RSS {mem['rss_before_mb']:.1f} MB -> {mem['rss_after_mb']:.1f} MB over {mem['steps']} blind steps "
+          f"(growth {mem['growth_mb']:+.2f} MB; {mem['steps_per_s']:.0f} steps/s incl. a reset every 1000)")
+    rst = bench_reset(args.renderer, 3 if args.quick else 10)
+    print(f"reset: {rst['reset_ms']:.1f} ms = {rst['reset_in_steps']:.1f} rl env steps ({rst['step_ms']:.2f} ms each)")
+    if args.json:
+        args.json.write_text(json.dumps({"profiles": results, "memory": mem, "reset": rst}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

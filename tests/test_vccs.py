@@ -1,0 +1,159 @@
+"""VCCS supervoxels: parity with PCL 1.13 on stored reference labels, structure, robustness."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from perception.segmentation import SupervoxelSegmenter
+from perception.segmentation.synthetic import two_boxes_scene
+from perception.segmentation.vccs import supervoxel_clustering
+from perception.segmentation.voxel_grid import compute_voxel_normals, voxelize
+
+DATA = Path(__file__).parent / "data" / "seg_pcl_reference.npz"
+
+
+@pytest.fixture(scope="module")
+def boxes() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return two_boxes_scene(np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("mode", ["plain", "transform"])
+def test_matches_pcl_reference(mode: str) -> None:
+    """Labels from PCL 1.13 SupervoxelClustering (C++ program, not in the repo) on a shelf frame."""
+    d = np.load(DATA)
+    vr, sr, ci, si, ni = d[f"params_{mode}"]
+    r = supervoxel_clustering(d["points"], d["colors"].astype(np.float32), vr, sr, ci, si, ni,
+                              use_single_camera_transform=(mode == "transform"))
+    ref = d[f"labels_{mode}"].astype(np.int64)  # PCL label (seed index + 1), 0 = none
+    ours = np.where(r.point_labels >= 0, r.pcl_labels[np.maximum(r.point_labels, 0)], 0)
+    assert len(r.pcl_labels) == int(d[f"pcl_supervoxels_{mode}"])
+    assert 2 * len(r.adjacency) == int(d[f"pcl_adjacency_entries_{mode}"])
+    assert np.mean(ours == ref) >= 0.995  # measured: 0.9981 (plain), 1.0 (transform)
+
+
+def test_no_supervoxel_spans_both_boxes(boxes) -> None:
+    pts, cols, gt = boxes
+    r = supervoxel_clustering(pts, cols.astype(np.float32), 0.015, 0.1, 0.2, 0.4, 1.0)
+    in1 = set(np.unique(r.point_labels[gt == 1])) - {-1}
+    in2 = set(np.unique(r.point_labels[gt == 2])) - {-1}
+    assert in1 and in2 and not in1 & in2
+
+
+def test_supervoxel_count_follows_seed_resolution(boxes) -> None:
+    pts, cols, _ = boxes
+    area = 2.0 * 2.0 + 2 * 5 * 0.4 * 0.4  # plane + five faces per box, m^2
+    for seed in (0.1, 0.2):
+        r = supervoxel_clustering(pts, cols.astype(np.float32), 0.015, seed, 0.2, 0.4, 1.0)
+        expected = area / seed**2
+        assert 0.6 * expected <= len(r.pcl_labels) <= 1.6 * expected, (seed, len(r.pcl_labels), expected)
+
+
+def test_deterministic(boxes) -> None:
+    pts, cols, _ = boxes
+    a = supervoxel_clustering(pts, cols.astype(np.float32), 0.02, 0.15, 0.2, 0.4, 1.0)
+    b = supervoxel_clustering(pts.copy(), cols.astype(np.float32), 0.02, 0.15, 0.2, 0.4, 1.0)
+    np.testing.assert_array_equal(a.point_labels, b.point_labels)
+    np.testing.assert_array_equal(a.adjacency, b.adjacency)
+
+
+def test_voxel_grid_means_and_neighbours() -> None:
+    pts = np.array([[0.001, 0.001, 1.0], [0.004, 0.004, 1.0], [0.011, 0.001, 1.0], [0.5, 0.5, 1.0]])
+    cols = np.array([[10, 20, 30], [30, 40, 50], [0, 0, 0], [1, 1, 1]], np.float32)
+    g = voxelize(pts, cols, 0.01)
+    assert g.xyz.shape[0] == 3
+    v0 = g.point_voxel[0]
+    assert g.point_voxel[1] == v0
+    np.testing.assert_allclose(g.rgb[v0], [20, 30, 40])
+    nb0 = set(g.nbr_idx[g.nbr_ptr[v0]:g.nbr_ptr[v0 + 1]])
+    assert nb0 == {v0, g.point_voxel[2]}  # self + the adjacent voxel, not the far one
+
+
+def test_plane_normals_point_to_viewpoint() -> None:
+    g1 = np.arange(0.0, 0.3, 0.01)
+    x, y = np.meshgrid(g1, g1)
+    pts = np.stack([x.ravel(), y.ravel(), np.full(x.size, 2.0)], 1)
+    g = voxelize(pts, np.zeros_like(pts, np.float32), 0.02)
+    n = compute_voxel_normals(g)
+    np.testing.assert_allclose(n[:, 2], -1.0, atol=1e-6)  # camera at the origin, plane at z = 2
+
+
+def test_collinear_voxels_get_nan_normals_and_no_crash() -> None:
+    pts = np.stack([np.arange(0, 1, 0.01), np.zeros(100), np.full(100, 1.0)], 1)
+    seg = SupervoxelSegmenter(voxel_resolution=0.02, seed_resolution=0.1)
+    labels, info = seg.segment(pts, np.zeros((100, 3), np.uint8), return_info=True)
+    assert np.isnan(info.vccs.normals).all()  # PCL's eigen33 gives NaN for a line
+    assert labels.shape == (100,)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 5])
+def test_tiny_and_empty_clouds(n: int) -> None:
+    rng = np.random.default_rng(n)
+    labels = SupervoxelSegmenter().segment(rng.normal(size=(n, 3)) + [0, 0, 2], np.zeros((n, 3), np.uint8))
+    assert labels.shape == (n,) and labels.dtype == np.int64
+    assert np.all(labels >= -1)
+
+
+def test_all_nan_and_partial_nan(boxes) -> None:
+    pts, cols, _ = boxes
+    seg = SupervoxelSegmenter(seed_resolution=0.1)
+    allnan = np.full((50, 3), np.nan)
+    assert np.all(seg.segment(allnan, np.zeros((50, 3), np.uint8)) == -1)
+    p = pts.copy()
+    p[::7] = np.nan
+    c = cols.astype(np.float64) / 255.0
+    c[1::11] = np.nan
+    labels = seg.segment(p, c)
+    assert np.all(labels[::7] == -1) and np.all(labels[1::11] == -1)
+    valid = np.isfinite(p).all(axis=1) & np.isfinite(c).all(axis=1)
+    assert (labels[valid] >= 0).mean() > 0.95
+
+
+def test_input_validation() -> None:
+    seg = SupervoxelSegmenter()
+    with pytest.raises(ValueError, match="points"):
+        seg.segment(np.zeros((4, 2)), np.zeros((4, 3), np.uint8))
+    with pytest.raises(ValueError, match="points"):
+        seg.segment(np.zeros((4, 3), np.int32), np.zeros((4, 3), np.uint8))
+    with pytest.raises(ValueError, match="colors"):
+        seg.segment(np.zeros((4, 3)), np.zeros((5, 3), np.uint8))
+    with pytest.raises(ValueError, match="colors"):
+        seg.segment(np.zeros((4, 3)), np.zeros((4, 3), np.int64))
+    with pytest.raises(ValueError, match="colors"):
+        seg.segment(np.zeros((4, 3)), np.full((4, 3), 2.0))
+
+
+@pytest.mark.parametrize("name,value", [
+    ("voxel_resolution", 0.0), ("seed_resolution", -1.0), ("color_importance", -0.1),
+    ("spatial_importance", float("nan")), ("normal_importance", "1"), ("threshold", -1.0),
+    ("rgb_color_space", 1), ("convexity_criterion", None), ("adapt_lambda", "yes"), ("equalization", 0),
+    ("lambda_", 1.5), ("use_single_camera_transform", 2),
+])
+def test_parameter_validation_names_parameter(name: str, value: object) -> None:
+    with pytest.raises(ValueError, match=name):
+        SupervoxelSegmenter(**{name: value})
+
+
+def test_exclusive_merging_modes() -> None:
+    with pytest.raises(ValueError, match="adapt_lambda"):
+        SupervoxelSegmenter(adapt_lambda=True, equalization=True)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 300), st.integers(0, 2**31 - 1), st.floats(0.0, 0.5))
+def test_random_clouds_give_defined_labels(n: int, seed: int, nan_fraction: float) -> None:
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-0.5, 0.5, size=(n, 3)) + [0.0, 0.0, 2.0]
+    pts[rng.random(n) < nan_fraction] = np.nan
+    cols = rng.integers(0, 256, size=(n, 3)).astype(np.uint8)
+    seg = SupervoxelSegmenter(voxel_resolution=0.05, seed_resolution=0.2)
+    labels, info = seg.segment(pts, cols, return_info=True)
+    assert labels.shape == (n,)
+    assert np.all(labels[np.isnan(pts).any(axis=1)] == -1)
+    assert labels.max(initial=-1) < max(info.n_segments, 0) or n == 0
+    np.testing.assert_array_equal(labels, seg.segment(pts, cols))
+    assert set(info.timings) >= {"voxel_grid", "normals", "seeds", "expansion", "merging", "total"}
