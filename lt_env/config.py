@@ -173,7 +173,7 @@ def _check_type(value: Any, tp: Any, path: str) -> Any:
             return tuple(_check_type(v, args[0], f"{path}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(f"config key '{path}': expected {len(args)} values, got {value!r}")
-        return tuple(_check_type(v, a, f"{path}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+        return tuple(_check_type(v, a, f"{path}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=False)))
     if origin in (typing.Union, types.UnionType):
         errors = []
         for a in typing.get_args(tp):
@@ -274,7 +274,8 @@ def validate(cfg: EnvConfig) -> None:
     ratio = cfg.physics_hz / cfg.control_hz
     if abs(ratio - round(ratio)) > 1e-9:
         raise ConfigError(
-            f"config key 'control_hz': physics_hz / control_hz must be an integer, got {cfg.physics_hz}/{cfg.control_hz}"
+            "config key 'control_hz': physics_hz / control_hz must be an integer, "
+            f"got {cfg.physics_hz}/{cfg.control_hz}"
         )
     if not cfg.camera.near < cfg.camera.min_depth < cfg.camera.max_depth < cfg.camera.far:
         raise ConfigError(
@@ -286,7 +287,9 @@ def validate(cfg: EnvConfig) -> None:
             f"config key 'camera.noise.stereo_hfov_deg': must be in (0, 180), got {cfg.camera.noise.stereo_hfov_deg!r}"
         )
     if cfg.camera.noise.stereo_width <= 0:
-        raise ConfigError(f"config key 'camera.noise.stereo_width': must be > 0, got {cfg.camera.noise.stereo_width!r}")
+        raise ConfigError(
+            f"config key 'camera.noise.stereo_width': must be > 0, got {cfg.camera.noise.stereo_width!r}"
+        )
     names = [m.name for m in cfg.mounts]
     for cam in cfg.cameras:
         if cam not in names:

@@ -31,10 +31,14 @@ def _patrol_waypoints(scenario) -> np.ndarray:
 def _odom_in_map(odom_xy: np.ndarray, start) -> np.ndarray:
     x0, y0, th = start
     c, s = math.cos(th), math.sin(th)
-    return np.stack([x0 + c * odom_xy[:, 0] - s * odom_xy[:, 1], y0 + s * odom_xy[:, 0] + c * odom_xy[:, 1]], axis=1)
+    return np.stack(
+        [x0 + c * odom_xy[:, 0] - s * odom_xy[:, 1], y0 + s * odom_xy[:, 0] + c * odom_xy[:, 1]], axis=1
+    )
 
 
-def run_demo(seed: int = 0, out: str | Path = "out/demo", steps: int = 300, snapshots: int = 3, **env_kwargs) -> dict:
+def run_demo(
+    seed: int = 0, out: str | Path = "out/demo", steps: int = 300, snapshots: int = 3, **env_kwargs
+) -> dict:
     """Run the demo episode and return its summary (also written to ``out/summary.json``)."""
     import gymnasium as gym
 
@@ -59,8 +63,12 @@ def run_demo(seed: int = 0, out: str | Path = "out/demo", steps: int = 300, snap
             if k in snap_at:
                 for name in base.cameras:
                     save_png(out / f"step{k:04d}_{name}_rgb.png", obs[f"rgb_{name}"])
-                    save_png(out / f"step{k:04d}_{name}_depth.png", depth_image(obs[f"depth_{name}"], max_depth))
-                    save_png(out / f"step{k:04d}_{name}_mask.png", mask_image(info["ground_truth"]["masks"][name]))
+                    save_png(
+                        out / f"step{k:04d}_{name}_depth.png", depth_image(obs[f"depth_{name}"], max_depth)
+                    )
+                    save_png(
+                        out / f"step{k:04d}_{name}_mask.png", mask_image(info["ground_truth"]["masks"][name])
+                    )
                 save_png(out / f"step{k:04d}_view.png", env.render())
             gt = info["ground_truth"]["robot"]["pose"]
             gt_path.append(gt[:2])
@@ -100,7 +108,8 @@ def run_demo(seed: int = 0, out: str | Path = "out/demo", steps: int = 300, snap
             "reward": reward,
             "objects": len(info["ground_truth"]["objects"]),
             "waypoint_laps": policy.laps,
-            "outputs": sorted(p.name for p in out.iterdir() if p.suffix in (".png", ".json")) + ["summary.json"],
+            "outputs": sorted(p.name for p in out.iterdir() if p.suffix in (".png", ".json"))
+            + ["summary.json"],
         }
         write_json(out / "summary.json", summary)
         return summary
@@ -119,11 +128,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.steps < 1:
         parser.error(f"--steps must be >= 1, got {args.steps}")
     summary = run_demo(args.seed, args.out, args.steps, renderer=args.renderer, depth_noise=not args.no_noise)
-    print(f"\nDemo finished: {summary['steps']} steps ({summary['sim_time_s']:.1f} s simulated) "
-          f"in {summary['wall_time_s']:.1f} s wall ({summary['steps_per_s']} steps/s, renderer {summary['renderer']})")
-    print(f"  distance driven {summary['distance_m']:.2f} m, odometry drift {summary['odometry_drift_m']:.3f} m "
-          f"({summary['odometry_drift_percent']:.2f} %), collision steps {summary['collision_steps']}, "
-          f"objects {summary['objects']}")
+    print(
+        f"\nDemo finished: {summary['steps']} steps ({summary['sim_time_s']:.1f} s simulated) "
+        f"in {summary['wall_time_s']:.1f} s wall ({summary['steps_per_s']} steps/s, renderer {summary['renderer']})"
+    )
+    print(
+        f"  distance driven {summary['distance_m']:.2f} m, odometry drift {summary['odometry_drift_m']:.3f} m "
+        f"({summary['odometry_drift_percent']:.2f} %), collision steps {summary['collision_steps']}, "
+        f"objects {summary['objects']}"
+    )
     print(f"  pictures and summary.json in {Path(args.out).resolve()}")
     return 0
 

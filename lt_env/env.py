@@ -79,7 +79,9 @@ class LTWarehouseEnv(gym.Env):
         h, w = cfg.camera.height, cfg.camera.width
         for name in self.cameras:
             obs[f"rgb_{name}"] = spaces.Box(0, 255, shape=(h, w, 3), dtype=np.uint8)
-            obs[f"depth_{name}"] = spaces.Box(0.0, np.float32(cfg.camera.max_depth), shape=(h, w), dtype=np.float32)
+            obs[f"depth_{name}"] = spaces.Box(
+                0.0, np.float32(cfg.camera.max_depth), shape=(h, w), dtype=np.float32
+            )
         obs["odom"] = spaces.Box(-_ODOM_LIMIT, _ODOM_LIMIT, shape=(6,), dtype=np.float64)
         self.observation_space = spaces.Dict(obs)
 
@@ -104,8 +106,11 @@ class LTWarehouseEnv(gym.Env):
         self._require_open()
         entropy = self.np_random.integers(0, 2**63, size=4, dtype=np.int64)
         children = np.random.SeedSequence([int(e) for e in entropy]).spawn(3 + len(self.cameras))
-        self._rngs = {"layout": np.random.default_rng(children[0]), "odometry": np.random.default_rng(children[1]),
-                      "task": np.random.default_rng(children[2])}
+        self._rngs = {
+            "layout": np.random.default_rng(children[0]),
+            "odometry": np.random.default_rng(children[1]),
+            "task": np.random.default_rng(children[2]),
+        }
         for i, name in enumerate(self.cameras):
             self._rngs[f"noise_{name}"] = np.random.default_rng(children[3 + i])
 
@@ -188,7 +193,9 @@ class LTWarehouseEnv(gym.Env):
     def _connect(self, render_mode: str | None) -> int:
         if render_mode == "human":
             if not _has_display():
-                raise RuntimeError("render_mode='human' opens the PyBullet GUI and needs a display; DISPLAY is not set")
+                raise RuntimeError(
+                    "render_mode='human' opens the PyBullet GUI and needs a display; DISPLAY is not set"
+                )
             return p.connect(p.GUI)
         return p.connect(p.DIRECT)
 
@@ -212,7 +219,9 @@ class LTWarehouseEnv(gym.Env):
         obs: dict[str, np.ndarray] = {}
         self._masks = {}
         for name, cam in self.cameras.items():
-            rgb, depth, seg = cam.observe(self.robot.T_world_link(self._optical[name]), self._rngs[f"noise_{name}"])
+            rgb, depth, seg = cam.observe(
+                self.robot.T_world_link(self._optical[name]), self._rngs[f"noise_{name}"]
+            )
             obs[f"rgb_{name}"] = rgb
             obs[f"depth_{name}"] = depth
             self._masks[name] = self.world.mask_to_ids(seg)

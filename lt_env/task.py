@@ -34,7 +34,10 @@ class ExplorationTask:
         new = cell not in self._visited
         self._visited.add(cell)
         terms = {"coverage": float(new), "collision": float(collision)}
-        reward = self.config.coverage_weight * terms["coverage"] + self.config.collision_weight * terms["collision"]
+        reward = (
+            self.config.coverage_weight * terms["coverage"]
+            + self.config.collision_weight * terms["collision"]
+        )
         return float(reward), terms
 
     @property

@@ -79,7 +79,7 @@ def top_down_map(
             )
         )
         seen.add(cat)
-    for (name, xy), style in zip((paths or {}).items(), ("-", "--", ":", "-.")):
+    for (name, xy), style in zip((paths or {}).items(), ("-", "--", ":", "-."), strict=False):
         xy = np.asarray(xy)
         if len(xy):
             ax.plot(xy[:, 0], xy[:, 1], style, linewidth=2.0, label=name, zorder=4)

@@ -74,11 +74,18 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
 
             def bare():
                 for cam, view in calls:
-                    p.getCameraImage(cam.width, cam.height, viewMatrix=view, projectionMatrix=cam._projection,
-                                     renderer=cam._flag, flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
-                                     physicsClientId=c, **light)
+                    p.getCameraImage(
+                        cam.width,
+                        cam.height,
+                        viewMatrix=view,
+                        projectionMatrix=cam._projection,
+                        renderer=cam._flag,
+                        flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+                        physicsClientId=c,
+                        **light,
+                    )
 
-            baseline = "getCameraImage x%d" % len(calls)
+            baseline = f"getCameraImage x{len(calls)}"
         else:
             substeps = env._substeps
 
@@ -86,7 +93,7 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
                 for _ in range(substeps):
                     p.stepSimulation(physicsClientId=c)
 
-            baseline = "stepSimulation x%d" % substeps
+            baseline = f"stepSimulation x{substeps}"
         base_s = timed(bare, n, batches)
         return {
             "profile": name,
@@ -117,8 +124,13 @@ def bench_memory(steps: int) -> dict:
                 env.reset()
         wall = time.perf_counter() - t0
         after = rss_mb()
-        return {"steps": steps, "rss_before_mb": before, "rss_after_mb": after, "growth_mb": after - before,
-                "steps_per_s": steps / wall}
+        return {
+            "steps": steps,
+            "rss_before_mb": before,
+            "rss_after_mb": after,
+            "growth_mb": after - before,
+            "steps_per_s": steps / wall,
+        }
     finally:
         env.close()
 
@@ -146,15 +158,23 @@ def main() -> int:
     if args.quick:
         reps = {"d435": (2, 3), "rl": (10, 3), "blind": (100, 3)}
     results = [bench_profile(name, kw, *reps[name], renderer=args.renderer) for name, kw in PROFILES.items()]
-    print(f"{'profile':8} {'renderer':8} {'steps/s':>9} {'step ms':>9} {'baseline':>22} {'base ms':>9} {'ratio':>6}")
+    print(
+        f"{'profile':8} {'renderer':8} {'steps/s':>9} {'step ms':>9} {'baseline':>22} {'base ms':>9} {'ratio':>6}"
+    )
     for r in results:
-        print(f"{r['profile']:8} {r['renderer']:8} {r['env_steps_per_s']:9.1f} {r['env_step_ms']:9.3f} "
-              f"{r['baseline']:>22} {r['baseline_ms']:9.3f} {r['ratio']:6.3f}")
+        print(
+            f"{r['profile']:8} {r['renderer']:8} {r['env_steps_per_s']:9.1f} {r['env_step_ms']:9.3f} "
+            f"{r['baseline']:>22} {r['baseline_ms']:9.3f} {r['ratio']:6.3f}"
+        )
     mem = bench_memory(1000 if args.quick else args.memory_steps)
-    print(f"memory: RSS {mem['rss_before_mb']:.1f} MB -> {mem['rss_after_mb']:.1f} MB over {mem['steps']} blind steps "
-          f"(growth {mem['growth_mb']:+.2f} MB; {mem['steps_per_s']:.0f} steps/s incl. a reset every 1000)")
+    print(
+        f"memory: RSS {mem['rss_before_mb']:.1f} MB -> {mem['rss_after_mb']:.1f} MB over {mem['steps']} blind steps "
+        f"(growth {mem['growth_mb']:+.2f} MB; {mem['steps_per_s']:.0f} steps/s incl. a reset every 1000)"
+    )
     rst = bench_reset(args.renderer, 3 if args.quick else 10)
-    print(f"reset: {rst['reset_ms']:.1f} ms = {rst['reset_in_steps']:.1f} rl env steps ({rst['step_ms']:.2f} ms each)")
+    print(
+        f"reset: {rst['reset_ms']:.1f} ms = {rst['reset_in_steps']:.1f} rl env steps ({rst['step_ms']:.2f} ms each)"
+    )
     if args.json:
         args.json.write_text(json.dumps({"profiles": results, "memory": mem, "reset": rst}, indent=2))
     return 0

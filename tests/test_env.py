@@ -207,11 +207,11 @@ def test_determinism_same_process():
 
 def test_determinism_other_process():
     here = rollout_digest(11, 200)
-    code = (
-        "import sys; sys.path.insert(0, %r); import test_env; print(test_env.rollout_digest(11, 200))"
-        % os.path.dirname(__file__)
+    here_dir = os.path.dirname(__file__)
+    code = f"import sys; sys.path.insert(0, {here_dir!r}); import test_env; print(test_env.rollout_digest(11, 200))"
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
     assert out.stdout.strip().splitlines()[-1] == here
 
 
@@ -345,8 +345,14 @@ def test_free_driving_has_no_collision_and_odometry_drifts_only_with_noise():
             gt = np.array(info["ground_truth"]["robot"]["pose"])
             x0, y0, yaw0 = e.unwrapped.scenario.spawn
             c, s = np.cos(yaw0), np.sin(yaw0)
-            odom_map = np.array([x0 + c * obs["odom"][0] - s * obs["odom"][1], y0 + s * obs["odom"][0] + c * obs["odom"][1]])
-            return collisions, float(np.linalg.norm(gt[:2] - odom_map)), float(np.linalg.norm(gt[:2] - (x0, y0)))
+            odom_map = np.array(
+                [x0 + c * obs["odom"][0] - s * obs["odom"][1], y0 + s * obs["odom"][0] + c * obs["odom"][1]]
+            )
+            return (
+                collisions,
+                float(np.linalg.norm(gt[:2] - odom_map)),
+                float(np.linalg.norm(gt[:2] - (x0, y0))),
+            )
         finally:
             e.close()
 
@@ -355,4 +361,6 @@ def test_free_driving_has_no_collision_and_odometry_drifts_only_with_noise():
     assert dist > 3.0
     assert err_clean < 0.01 * dist, f"noise-free odometry should track ground truth, error {err_clean:.3f} m"
     _, err_noisy, _ = drive(True)
-    assert err_noisy > 2 * err_clean and err_noisy > 0.005, f"noisy odometry should drift, error {err_noisy:.4f} m"
+    assert err_noisy > 2 * err_clean and err_noisy > 0.005, (
+        f"noisy odometry should drift, error {err_noisy:.4f} m"
+    )
