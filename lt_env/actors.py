@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 from lt_env.schedule import DeclError, Reader
@@ -139,55 +139,54 @@ class WaypointPath:
         w = self.wait_at(0)
         return ActorState(x0, y0, h, 0, 1, 1, "wait" if w > 0 else "turn", w)
 
-    def _arrive(self, s: ActorState, i: int) -> ActorState:
-        target, direction = self._next(i, s.direction)
-        w = self.wait_at(i)
-        x, y = self.waypoints[i]
-        return replace(s, x=x, y=y, at=i, target=target, direction=direction,
-                       phase="wait" if w > 0 else "turn", wait_left=w)
-
     def advance(self, state: ActorState, dt: float, blocked: bool = False) -> ActorState:
         """State ``dt`` seconds later; while ``blocked`` it neither drives nor turns (waits still run out)."""
         if not dt >= 0 or not math.isfinite(dt):
             raise ValueError(f"advance: dt must be a finite number >= 0, got {dt!r}")
-        s = replace(state, time=state.time + dt)
+        # Plain locals in the loop (this runs every env step); one ActorState is built at the end.
+        x, y, yaw, at, target, direction = state.x, state.y, state.yaw, state.at, state.target, state.direction
+        phase, wait_left = state.phase, state.wait_left
         left = dt
         while left > _EPS:
-            if s.phase == "wait":
-                use = min(left, s.wait_left)
+            if phase == "wait":
+                use = min(left, wait_left)
                 left -= use
-                s = replace(s, wait_left=s.wait_left - use)
-                if s.wait_left <= _EPS:
-                    s = replace(s, phase="turn", wait_left=0.0)
+                wait_left -= use
+                if wait_left <= _EPS:
+                    phase, wait_left = "turn", 0.0
                 continue
             if blocked:
                 break
-            tx, ty = self.waypoints[s.target]
-            if s.phase == "turn":
-                err = _wrap(math.atan2(ty - s.y, tx - s.x) - s.yaw)
+            tx, ty = self.waypoints[target]
+            if phase == "turn":
+                err = _wrap(math.atan2(ty - y, tx - x) - yaw)
                 need = abs(err) / self.turn_rate
                 if need <= left:
-                    s = replace(s, yaw=_wrap(s.yaw + err), phase="drive")
+                    yaw, phase = _wrap(yaw + err), "drive"
                     left -= need
                 else:
-                    s = replace(s, yaw=_wrap(s.yaw + math.copysign(self.turn_rate * left, err)))
+                    yaw = _wrap(yaw + math.copysign(self.turn_rate * left, err))
                     left = 0.0
                 continue
-            dist = math.hypot(tx - s.x, ty - s.y)
+            dist = math.hypot(tx - x, ty - y)
             need = dist / self.speed
             if need <= left:
                 left -= need
-                s = self._arrive(s, s.target)
+                at = target
+                target, direction = self._next(at, direction)
+                wait_left = self.wait_at(at)
+                x, y = self.waypoints[at]
+                phase = "wait" if wait_left > 0 else "turn"
             else:
                 f = self.speed * left / dist
-                s = replace(s, x=s.x + f * (tx - s.x), y=s.y + f * (ty - s.y))
+                x, y = x + f * (tx - x), y + f * (ty - y)
                 left = 0.0
         # Settle zero-length phases at an exact boundary, so reaching a stop reports "wait" at once.
-        if s.phase == "turn" and not blocked:
-            tx, ty = self.waypoints[s.target]
-            if abs(_wrap(math.atan2(ty - s.y, tx - s.x) - s.yaw)) <= 1e-12:
-                s = replace(s, phase="drive")
-        return s
+        if phase == "turn" and not blocked:
+            tx, ty = self.waypoints[target]
+            if abs(_wrap(math.atan2(ty - y, tx - x) - yaw)) <= 1e-12:
+                phase = "drive"
+        return ActorState(x, y, yaw, at, target, direction, phase, wait_left, state.time + dt)
 
 
 def is_blocked(actor_pose: Sequence[float], other_xy: Sequence[float], safety_distance: float,

@@ -1,8 +1,14 @@
 """``LTWarehouse-v0``: a Care-O-bot-like omni base with two D435 RGB-D cameras in a PyBullet warehouse.
 
 The env is a thin template composed of parts built once: the world (scenario -> bodies), the robot
-(base + odometry), the cameras (render -> depth noise) and the task (reward terms). ``reset`` only
-moves things and re-seeds; ``step`` acts, simulates the substeps, observes and scores.
+(base + odometry), the cameras (render -> depth noise), the task (reward terms) and the sessions
+(long-term change: schedule, actors, light, sensor ageing). ``reset`` only moves things and re-seeds;
+``step`` acts, moves the actors, simulates the substeps, observes, applies due changes and scores.
+
+Seeds and sessions: ``reset(seed=s)`` starts a new long-term run at session 0 (base layout and every
+schedule draw from ``s``); ``reset()`` starts the next session of the current run; ``options={"session":
+k}`` jumps to session ``k`` (of run ``s`` if a seed is given too). Session ``k`` starts in the same state
+however it is reached: everything in it is drawn from (seed, k).
 """
 
 from __future__ import annotations
@@ -19,8 +25,10 @@ from lt_env.config import EnvConfig, make_config
 from lt_env.robot.base import OmniBase
 from lt_env.robot.odometry import WheelOdometry
 from lt_env.scenario import load_scenario
+from lt_env.sensors.culling import FrustumCuller
 from lt_env.sensors.renderer import select_renderer
 from lt_env.sensors.rgbd_camera import RGBDCamera
+from lt_env.sessions import SessionManager
 from lt_env.task import ExplorationTask
 from lt_env.views import render_view
 from lt_env.world.builder import World
@@ -71,6 +79,12 @@ class LTWarehouseEnv(gym.Env):
         self.task = ExplorationTask(cfg.task)
         self.cameras = {name: RGBDCamera(c, name, cfg.camera, self.renderer) for name in cfg.cameras}
         self._optical = {name: f"camera_{name}_optical_frame" for name in self.cameras}
+        # TinyRenderer draws every triangle of the scene: cull what a camera cannot see (bit-identical result).
+        self._culler = FrustumCuller(c, self.world.body_ids()) if self.renderer == "tiny" else None
+        for cam in self.cameras.values():
+            cam.culler = self._culler
+        link_opt = {n: self.robot.model.T(f"camera_{n}_link", self._optical[n]) for n in self.cameras}
+        self.sessions = SessionManager(self.world, self.scenario, self.cameras, self.renderer, self._optical, link_opt)
         self._substeps = int(round(cfg.physics_hz / cfg.control_hz))
         self._dt = 1.0 / cfg.control_hz
 
@@ -95,26 +109,30 @@ class LTWarehouseEnv(gym.Env):
         self._collisions: list[int] = []
         self._last_obs: dict[str, np.ndarray] | None = None
         self._has_reset = False
+        self._step_changes: list[dict] = []
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if options:
-            unknown = set(options) - {"robot_pose"}
-            if unknown:
-                raise ValueError(f"reset options: unknown key(s) {sorted(unknown)} (known: ['robot_pose'])")
+        known = ["robot_pose", "session"]
+        unknown = set(options or {}) - set(known)
+        if unknown:
+            raise ValueError(f"reset options: unknown key(s) {sorted(unknown)} (known: {known})")
         self._require_open()
-        entropy = self.np_random.integers(0, 2**63, size=4, dtype=np.int64)
-        children = np.random.SeedSequence([int(e) for e in entropy]).spawn(3 + len(self.cameras))
+        new_run = seed is not None or self.sessions.run_seed is None
+        session = (options or {}).get("session", 0 if new_run else self._session + 1)
+        if new_run:
+            self.sessions.start_run(seed if seed is not None else int(self.np_random.integers(0, 2**62)))
+        self._step_changes = self.sessions.start_session(session, self._time)
+        self._session = self.sessions.session
+        children = self.sessions.session_seed(self._session).spawn(3 + len(self.cameras))
         self._rngs = {
-            "layout": np.random.default_rng(children[0]),
-            "odometry": np.random.default_rng(children[1]),
-            "task": np.random.default_rng(children[2]),
+            "odometry": np.random.default_rng(children[0]),
+            "task": np.random.default_rng(children[1]),
         }
         for i, name in enumerate(self.cameras):
             self._rngs[f"noise_{name}"] = np.random.default_rng(children[3 + i])
 
-        self.world.reset(self._rngs["layout"])
         x, y, yaw = (options or {}).get("robot_pose", self.scenario.spawn)
         self.robot.reset(float(x), float(y), float(yaw))
         self.odometry.reset(self._rngs["odometry"])
@@ -135,6 +153,9 @@ class LTWarehouseEnv(gym.Env):
         a = self._check_action(action)
         self.robot.set_command(a)
         c = self._client
+        x, y, _ = self.robot.pose2d()
+        for oid in self.sessions.advance_actors(self._dt, (float(x), float(y))):
+            self._objects[oid] = {**self._objects[oid], "pose": [float(v) for v in self.world.pose_of(oid)]}
         for _ in range(self._substeps):
             self.robot.substep(1.0 / self.config.physics_hz)
             p.stepSimulation(physicsClientId=c)
@@ -144,12 +165,18 @@ class LTWarehouseEnv(gym.Env):
         x, y, _ = self.robot.pose2d()
         reward, terms = self.task.reward(float(x), float(y), bool(self._collisions))
         obs = self._observe()
+        # Due schedule changes are applied after the frame, only for objects no camera saw in it.
+        self._step_changes = self.sessions.update(self._time, self._masks)
+        for ch in self._step_changes:
+            self._objects[ch["id"]] = self.world.object_entry(ch["id"])
         return obs, reward, False, False, self._info(terms)
 
     def render(self):
         if self.render_mode != "rgb_array":
             return None
         self._require_open()
+        if self._culler is not None:
+            self._culler.reveal_all()
         return render_view(self._client, self.config, self.scenario, self.robot.pose2d())
 
     def close(self):
@@ -161,11 +188,20 @@ class LTWarehouseEnv(gym.Env):
 
     # ------------------------------------------------------------------ public extras
     def ground_truth(self) -> dict:
-        """Ground truth for evaluation only: time, session, robot pose (map frame), objects, masks."""
+        """Ground truth for evaluation only: time, session, robot pose (map frame), objects, masks, the
+        run's applied changes so far (``changes``) and the actors' states (``actors``)."""
         self._require_open()
         gt = self._ground_truth()
         gt["objects"] = [dict(o) for o in self._objects]
+        gt["changes"] = self.sessions.changes()
+        gt["actors"] = self.sessions.actor_states()
+        gt["seed"] = self.sessions.run_seed
         return gt
+
+    def session_table(self, session: int | None = None) -> list[dict]:
+        """Per-object table (id, class, category, present, pose) at the start of ``session`` (default: now)."""
+        self._require_open()
+        return self.sessions.session_table(self._session if session is None else session)
 
     def _ground_truth(self) -> dict:
         # For info: the object entries are shared between steps (treat as read-only); ground_truth() copies.
@@ -218,9 +254,11 @@ class LTWarehouseEnv(gym.Env):
     def _observe(self) -> dict[str, np.ndarray]:
         obs: dict[str, np.ndarray] = {}
         self._masks = {}
+        if self._culler is not None:
+            self._culler.update()
         for name, cam in self.cameras.items():
-            rgb, depth, seg = cam.observe(
-                self.robot.T_world_link(self._optical[name]), self._rngs[f"noise_{name}"]
+            rgb, depth, seg = self.sessions.observe(
+                name, cam, self.robot.T_world_link(self._optical[name]), self._rngs[f"noise_{name}"]
             )
             obs[f"rgb_{name}"] = rgb
             obs[f"depth_{name}"] = depth
@@ -244,5 +282,7 @@ class LTWarehouseEnv(gym.Env):
             "collision": bool(self._collisions),
             "collision_ids": list(self._collisions),
             "reward_terms": reward_terms,
+            "changes": self._step_changes,
+            "lighting": self.sessions.light_name(),
             "ground_truth": self._ground_truth(),
         }

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 __all__ = ["WaypointPatrol"]
+# The robot starts at the spawn pose, the first waypoint of a scenario patrol: that one counts as reached.
 
 
 def _wrap(angle: float) -> float:
@@ -17,9 +18,10 @@ def _wrap(angle: float) -> float:
 class WaypointPatrol:
     """Drive through map-frame waypoints ``(x, y)`` in order, looping, using only odometry.
 
-    The odom frame starts at ``start`` (the spawn pose, x, y, yaw in the map frame), so the waypoints
-    are mapped into it once; odometry drift therefore shows up as a drift of the driven path, as on a
-    real robot. Pass ``ground_truth_pose`` to :meth:`act` to correct with ground truth instead.
+    The odom frame starts at ``start`` (the spawn pose, x, y, yaw in the map frame), so odometry drift
+    shows up as a drift of the driven path, as on a real robot. Passing ``ground_truth_pose`` (x, y, yaw,
+    or a 7-vector x, y, z, qx, qy, qz, qw) to :meth:`act` is a position fix: the policy re-anchors its
+    odom frame there and drives on odometry again until the next fix (e.g. one fix per second).
     """
 
     def __init__(
@@ -37,35 +39,72 @@ class WaypointPatrol:
             raise ValueError(f"waypoints must be a non-empty (N, 2) sequence, got shape {wp.shape}")
         if not np.all(np.isfinite(wp)):
             raise ValueError("waypoints must be finite")
+        st = np.asarray(start, dtype=np.float64)
+        if st.shape != (3,) or not np.all(np.isfinite(st)):
+            raise ValueError(f"start must be (x, y, yaw), got {start!r}")
+        if not tolerance > 0:
+            raise ValueError(f"tolerance must be > 0, got {tolerance!r}")
         self.waypoints = wp
-        self.start = np.asarray(start, dtype=np.float64)
+        self.start = st
         self.tolerance, self.gain, self.heading_gain, self.loop = tolerance, gain, heading_gain, loop
-        x0, y0, th0 = self.start
-        c, s = math.cos(th0), math.sin(th0)
-        d = wp - (x0, y0)
-        self._wp_odom = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
-        self.index = 0
-        self.laps = 0
+        self.reset()
+
+    @classmethod
+    def from_scenario(cls, scenario, start: Sequence[float] | None = None, **kwargs) -> WaypointPatrol:
+        """The patrol along a scenario's ``patrol`` waypoints, from its spawn pose (or ``start``).
+
+        A scenario without a patrol gets a 6 m out-and-back leg ahead of the spawn pose.
+        """
+        x, y, yaw = scenario.spawn if start is None else start
+        wps = list(scenario.patrol) or [(x + 6.0 * math.cos(yaw), y + 6.0 * math.sin(yaw)), (x, y)]
+        return cls(wps, (x, y, yaw), **kwargs)
 
     def reset(self) -> None:
+        """Back to the first waypoint, odom frame anchored at ``start`` again (e.g. a new session)."""
         self.index = 0
         self.laps = 0
+        self.fixes = 0
+        self._anchor = (float(self.start[0]), float(self.start[1]), float(self.start[2]))
+        self._started = False
+
+    def estimate(self, odom: Sequence[float]) -> tuple[float, float, float]:
+        """The policy's belief of its map pose (x, y, yaw) from ``odom`` and the last fix."""
+        ax, ay, ath = self._anchor
+        ox, oy, oyaw = float(odom[0]), float(odom[1]), float(odom[2])
+        c, s = math.cos(ath), math.sin(ath)
+        return ax + c * ox - s * oy, ay + s * ox + c * oy, _wrap(ath + oyaw)
+
+    def _fix(self, odom: Sequence[float], gt: Sequence[float]) -> None:
+        g = [float(v) for v in gt]
+        if len(g) == 7:
+            qx, qy, qz, qw = g[3:]
+            g = [g[0], g[1], math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))]
+        if len(g) != 3 or not all(map(math.isfinite, g)):
+            raise ValueError(f"ground_truth_pose must be (x, y, yaw) or a 7-vector pose, got {gt!r}")
+        ox, oy, oyaw = float(odom[0]), float(odom[1]), float(odom[2])
+        th = g[2] - oyaw
+        c, s = math.cos(th), math.sin(th)
+        self._anchor = (g[0] - (c * ox - s * oy), g[1] - (s * ox + c * oy), th)
+        self.fixes += 1
 
     def act(self, odom: np.ndarray, ground_truth_pose: Sequence[float] | None = None) -> np.ndarray:
         """Normalised twist ``(vx, vy, wz)`` towards the current waypoint."""
         if ground_truth_pose is not None:
-            x, y, yaw = ground_truth_pose
-            targets = self.waypoints
-        else:
-            x, y, yaw = float(odom[0]), float(odom[1]), float(odom[2])
-            targets = self._wp_odom
-        tx, ty = targets[self.index]
+            self._fix(odom, ground_truth_pose)
+        x, y, yaw = self.estimate(odom)
+        tx, ty = self.waypoints[self.index]
         if math.hypot(tx - x, ty - y) < self.tolerance:
+            if self.index == 0 and self._started:
+                self.laps += 1  # back at the first waypoint: one lap
+            self._started = True
             self.index += 1
-            if self.index == len(targets):
-                self.laps += 1
-                self.index = 0 if self.loop else len(targets) - 1
-            tx, ty = targets[self.index]
+            if self.index == len(self.waypoints):
+                if self.loop:
+                    self.index = 0
+                else:
+                    self.laps += 1
+                    self.index = len(self.waypoints) - 1
+            tx, ty = self.waypoints[self.index]
         dx, dy = tx - x, ty - y
         c, s = math.cos(yaw), math.sin(yaw)
         bx, by = c * dx + s * dy, -s * dx + c * dy

@@ -38,6 +38,7 @@ __all__ = [
     "Spawn",
     "load_scenario",
     "scenario_path",
+    "SECTIONS",
 ]
 
 Vec2 = tuple[float, float]
@@ -87,6 +88,7 @@ class RackRow:
     levels: int = 4  # shelf boards per rack
     slots_per_level: int = 3  # box slots side by side on one board
     bottom: float = 0.12  # m, height of the lowest board's underside
+    area: str = ""  # name of the floor area of the row, for schedule selectors; "" -> "row_<index>"
     upright: float = 0.08  # m, square upright section
     beam_height: float = 0.10  # m, front/back beam below each board
     board_thickness: float = 0.03  # m
@@ -194,6 +196,18 @@ class Scenario:
     forklift: Forklift | None = None
     pallet_size: Vec3 = (1.2, 0.8, 0.144)  # m, EUR pallet (length, width, height)
     randomisation: Randomisation = field(default_factory=Randomisation)
+    patrol: tuple[Vec2, ...] = ()  # m, map-frame waypoints of the scripted patrol (lt_env.policies)
+    # Long-term change sections, each validated by its own parser (see SECTIONS): the raw schedule
+    # (a mapping, or a file name looked up next to the scenario and in assets/scenarios/schedules/),
+    # the dynamic actors, the lighting per session / time and the sensor ageing per session.
+    schedule: Any = None
+    actors: tuple = ()  # lt_env.actors.ActorSpec
+    lighting: Any = None  # lt_env.lighting.LightingSchedule, None: the renderer's default light
+    ageing: Any = None  # lt_env.lighting.SensorAgeing, None: no ageing
+
+    def area_of_row(self, index: int) -> str:
+        """Area name of rack row ``index`` (its ``area`` key or ``row_<index>``)."""
+        return self.racks[index].area or f"row_{index}"
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -211,6 +225,8 @@ class Scenario:
 # YAML key -> dataclass field where they differ.
 _RENAMES = {Scenario: {"spawn": "spawn_pose"}}
 _DERIVED = {"name", "path"}  # Scenario fields not read from nested keys (name has a default)
+# Sections with their own strict parsers (lt_env.schedule / actors / lighting); read raw here.
+SECTIONS = ("schedule", "actors", "lighting", "ageing")
 
 
 def scenario_path(name_or_path: str | os.PathLike) -> Path:
@@ -240,11 +256,43 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     name = data.pop("name", path.stem)
     if not isinstance(name, str) or not name:
         raise ScenarioError(path, "name", name, "expected a non-empty string")
+    raw = {k: data.pop(k) for k in SECTIONS if k in data}
     parser = _Parser(path)
-    fields = parser.parse_fields(Scenario, data, "", skip=_DERIVED)
+    fields = parser.parse_fields(Scenario, data, "", skip=_DERIVED | set(SECTIONS))
+    fields |= _parse_sections(path, raw)
     scenario = Scenario(name=name, path=path, **fields)
     _Validator(path, scenario).run()
+    if scenario.schedule is not None:
+        from lt_env.sessions import check_schedule
+
+        check_schedule(scenario)  # strict, against the scenario's objects and slots
     return scenario
+
+
+def _parse_sections(path: Path, raw: dict[str, Any]) -> dict[str, Any]:
+    """The long-term change sections, parsed strictly; errors name the scenario file and key path."""
+    from lt_env.actors import parse_actors
+    from lt_env.lighting import parse_ageing, parse_lighting
+    from lt_env.schedule import DeclError
+
+    out: dict[str, Any] = {}
+    try:
+        if "actors" in raw:
+            out["actors"] = parse_actors(raw["actors"], source=path)
+        if "lighting" in raw:
+            out["lighting"] = parse_lighting(raw["lighting"], source=f"{path} (lighting)")
+        if "ageing" in raw:
+            out["ageing"] = parse_ageing(raw["ageing"], source=f"{path} (ageing)")
+    except DeclError as e:
+        section = "actors" if e.kind == "actors" else ("lighting" if "(lighting)" in e.file else "ageing")
+        key = e.key if section == "actors" else (f"{section}.{e.key}" if e.key else section)
+        raise ScenarioError(path, key, e.value, e.problem) from e
+    if "schedule" in raw:
+        sched = raw["schedule"]
+        if sched is not None and not isinstance(sched, (str, dict)):
+            raise ScenarioError(path, "schedule", sched, "expected a mapping or a schedule file name")
+        out["schedule"] = sched
+    return out
 
 
 class _Parser:
@@ -426,6 +474,16 @@ class _Validator:
             self.fraction(f"randomisation.{name}", getattr(ra, name))
         for name in ("pose_jitter", "yaw_jitter_deg", "pallet_jitter", "pallet_yaw_jitter_deg"):
             self.non_negative(f"randomisation.{name}", getattr(ra, name))
+        for i, q in enumerate(s.patrol):
+            self.inside(f"patrol[{i}]", list(q), [q], margin=0.3)
+        for i, a in enumerate(s.actors):
+            for j, q in enumerate(a.path.waypoints):
+                self.inside(f"actors[{i}].waypoints[{j}]", list(q), [q], margin=0.2)
+        kinds = [a.kind for a in s.actors]
+        if kinds.count("forklift") > 1:
+            self.fail("actors", kinds, "at most one forklift actor (the scenario has one forklift)")
+        if "forklift" in kinds and s.forklift is None:
+            self.fail("actors", kinds, "a forklift actor needs the scenario's 'forklift' section")
 
         self.placement()
 
@@ -434,7 +492,8 @@ class _Validator:
         from lt_env.world.layout import world_footprint, world_spec
 
         spec = world_spec(self.s)
-        solid = [o for o in spec.objects if o.category not in ("floor", "wall", "ceiling", "box", "floor_line")]
+        skip = ("floor", "wall", "ceiling", "box", "floor_line", "person")
+        solid = [o for o in spec.objects if o.category not in skip]
         polys = [world_footprint(o) for o in solid]
         for o, poly in zip(solid, polys, strict=True):
             self.inside(o.key, _lookup(self.s, o.key), poly)
@@ -454,7 +513,7 @@ class _Validator:
                 )
         sx, sy = self.s.spawn_pose.x, self.s.spawn_pose.y
         for o in spec.objects:
-            if o.category in ("floor", "floor_line", "ceiling", "box"):
+            if o.category in ("floor", "floor_line", "ceiling", "box", "person"):
                 continue
             d = _point_polygon_distance((sx, sy), world_footprint(o))
             if d < _SPAWN_CLEARANCE:

@@ -58,6 +58,7 @@ class Reader:
 
     def __init__(self, error: type[DeclError], file: str):
         self.error, self.file = error, file
+        self.vocabulary: Mapping[str, Iterable] | None = None  # extra known selector values (e.g. all racks)
 
     def fail(self, path: str, value: Any, problem: str) -> None:
         raise self.error(self.file, path, value, problem)
@@ -169,6 +170,7 @@ class ObjectRecord:
     home_pose: Pose = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
     variant: str | None = None
     slot_offset: Pose | None = None  # pose in a slot's frame, e.g. (0, 0, half height, 0, 0, 0, 1)
+    present: bool = True  # False: no home (hidden at first; only appear-to / move / replace place it)
 
 
 @dataclass
@@ -311,7 +313,8 @@ def _pose(rd: Reader, value: Any, path: str) -> Pose:
     return tuple(vals)  # type: ignore[return-value]
 
 
-def _selector(rd: Reader, data: Mapping, path: str, records: Sequence[ObjectRecord]) -> Selector:
+def _selector(rd: Reader, data: Mapping, path: str, records: Sequence[ObjectRecord],
+              vocabulary: Mapping[str, Iterable] | None = None) -> Selector:
     known = {
         "ids": {r.id for r in records},
         "tags": {t for r in records for t in r.tags},
@@ -322,6 +325,8 @@ def _selector(rd: Reader, data: Mapping, path: str, records: Sequence[ObjectReco
         "area": {r.area for r in records} - {None},
         "variant": {r.variant for r in records} - {None},
     }
+    for key, vals in (vocabulary or rd.vocabulary or {}).items():
+        known[key] = known[key] | set(vals)
     kw: dict[str, tuple] = {}
     for key, value in data.items():
         p = f"{path}.{key}" if path else key
@@ -480,9 +485,14 @@ def parse_schedule(
     records: Sequence[ObjectRecord],
     slots: Sequence[SlotRecord] = (),
     source: str | os.PathLike = "<schedule>",
+    vocabulary: Mapping[str, Iterable] | None = None,
 ) -> Schedule:
-    """Validate a schedule mapping against the world's objects and slots (strict: unknown keys are errors)."""
+    """Validate a schedule mapping against the world's objects and slots (strict: unknown keys are errors).
+
+    ``vocabulary`` adds known selector values (key -> values, e.g. every rack of the world) beyond the
+    records' own, for worlds whose records depend on a seed."""
     rd = Reader(ScheduleError, str(source))
+    rd.vocabulary = vocabulary
     d = rd.mapping({} if data is None else data, "")
     rd.keys(d, "", ("description", "spares", "changes"))
     desc = rd.string(d.get("description", ""), "description")
@@ -502,15 +512,16 @@ def load_schedule(
     slots: Sequence[SlotRecord] = (),
     base_dir: str | os.PathLike | None = None,
     source: str | os.PathLike | None = None,
+    vocabulary: Mapping[str, Iterable] | None = None,
 ) -> Schedule:
     """Load a schedule from a mapping (a scenario section; ``source`` names it in errors) or a YAML file
     (a path, or a name looked up in ``base_dir`` and then ``assets/scenarios/schedules/``)."""
     if spec is None or isinstance(spec, Mapping):
-        return parse_schedule(spec, records, slots, source=source or "<scenario schedule>")
+        return parse_schedule(spec, records, slots, source=source or "<scenario schedule>", vocabulary=vocabulary)
     search = [Path(base_dir)] if base_dir is not None else []
     search.append(asset_path("scenarios/schedules"))
     data, path = load_yaml_source(spec, search, ScheduleError)
-    return parse_schedule(data, records, slots, source=path)
+    return parse_schedule(data, records, slots, source=path, vocabulary=vocabulary)
 
 
 # -------------------------------------------------------------------------------------------- pose math
@@ -554,8 +565,8 @@ def initial_state(records: Sequence[ObjectRecord], schedule: Schedule) -> dict[i
     """State before session 0's changes: every object at its home pose, spares hidden."""
     out = {}
     for r in records:
-        spare = schedule.spares is not None and schedule.spares.matches(r)
-        out[r.id] = ObjectState(not spare, r.home_pose, None if spare else r.slot)
+        hidden = not r.present or (schedule.spares is not None and schedule.spares.matches(r))
+        out[r.id] = ObjectState(not hidden, r.home_pose, None if hidden else r.slot)
     return out
 
 
@@ -625,7 +636,7 @@ class _Planner:
     def destination(self, e: Entry, oid: int, rng: np.random.Generator) -> tuple[Pose, int | None] | None:
         r, to = self.tl.records[oid], e.to
         if to is None:
-            if r.slot is not None and r.slot in self.occupied():
+            if not r.present or (r.slot is not None and r.slot in self.occupied()):
                 return None
             return r.home_pose, r.slot
         if to.pose is not None:
@@ -682,6 +693,7 @@ class _Planner:
         recs, st = self.tl.records, self.state
         if e.target == Selector() and self.tl.schedule.spares is not None:
             cands = [i for i in cands if not self.tl.schedule.spares.matches(recs[i])]
+        cands = [i for i in cands if recs[i].present]  # objects without a home take no part in patterns
         missing: set[int] = set(cands) if e.pattern == "empty" else set()
         if e.pattern == "random_missing":
             m = round_half_up((e.fraction or 0.0) * len(cands))
@@ -809,6 +821,10 @@ class ChangeQueue:
     def flush(self) -> list[Change]:
         """Release everything left, in order (e.g. at the session's end, while the robot is away)."""
         return self.release(math.inf)
+
+    def next_time(self) -> float:
+        """Time of the earliest change not yet released (``inf`` when none): a cheap per-step test."""
+        return min((g[0].time for n, g in enumerate(self._groups) if n not in self._released), default=math.inf)
 
     @property
     def done(self) -> bool:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_vfh"]
+__all__ = ["plot_vfh", "segment_overlay", "plot_segments", "plot_matches", "plot_distance_histogram"]
 
 # One colour per VFH component (f1, f2, f3, f4, viewpoint), as in the thesis's Fig. 4.18.
 _VFH_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
@@ -61,3 +61,155 @@ def plot_vfh(descriptor: np.ndarray, path: str | os.PathLike[str], title: str | 
             os.unlink(tmp)
         raise
     return out
+
+
+def _check_out(path: str | os.PathLike[str]) -> Path:
+    out = Path(path)
+    if not out.suffix:
+        raise ValueError(f"path must have an image suffix such as .png, got {str(out)!r}")
+    if not out.parent.is_dir():
+        raise ValueError(f"path's folder does not exist: {str(out.parent)!r}")
+    return out
+
+
+def _save(fig, out: Path) -> Path:
+    """Write ``fig`` to a temporary file next to ``out`` and move it into place (atomic)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, format=out.suffix.lstrip(".").lower())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return out
+
+
+def _figure(width: float, height: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=100)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _check_image_pair(rgb: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    img = np.asarray(rgb)
+    lab = np.asarray(labels)
+    if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"rgb must be a uint8 (H, W, 3) image, got {img.dtype} {img.shape}")
+    if lab.shape != img.shape[:2] or lab.dtype.kind not in "iu":
+        raise ValueError(f"labels must be an integer image of shape {img.shape[:2]}, got {lab.dtype} {lab.shape}")
+    return img, lab
+
+
+def _palette(n: int) -> np.ndarray:
+    """``n`` distinct, stable uint8 colours (golden-ratio hues)."""
+    import colorsys
+
+    return np.array([[int(255 * c) for c in colorsys.hsv_to_rgb((0.618034 * i) % 1.0, 0.85, 0.95)]
+                     for i in range(max(n, 1))], np.uint8)
+
+
+def segment_overlay(rgb: np.ndarray, labels: np.ndarray, alpha: float = 0.55) -> np.ndarray:
+    """Blend one colour per segment label (>= 0) over ``rgb``; label -1 keeps the picture, darkened."""
+    img, lab = _check_image_pair(rgb, labels)
+    if not 0.0 <= alpha <= 1.0:
+        raise ValueError(f"alpha must lie in [0, 1], got {alpha!r}")
+    top = int(lab.max()) + 1 if lab.size and lab.max() >= 0 else 0
+    pal = _palette(top).astype(np.float64)
+    out = img.astype(np.float64) * 0.6
+    on = lab >= 0
+    out[on] = (1.0 - alpha) * img[on] + alpha * pal[lab[on]]
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+def _label_texts(ax, lab: np.ndarray, ids: np.ndarray | None, fontsize: float = 7) -> None:
+    sel = np.unique(lab[lab >= 0]) if ids is None else np.asarray(ids)
+    for s in sel:
+        v, u = np.nonzero(lab == s)
+        if v.size:
+            ax.text(float(np.median(u)), float(np.median(v)), str(int(s)), fontsize=fontsize, color="white",
+                    ha="center", va="center", bbox={"facecolor": "black", "alpha": 0.5, "pad": 1, "linewidth": 0})
+
+
+def plot_segments(rgb: np.ndarray, labels: np.ndarray, path: str | os.PathLike[str],
+                  title: str | None = None) -> Path:
+    """Save the segment overlay of ``labels`` (int (H, W), -1 none) on ``rgb`` with each segment's id."""
+    img, lab = _check_image_pair(rgb, labels)
+    out = _check_out(path)
+    h, w = lab.shape
+    fig = _figure(8.0, 8.0 * h / w + 0.4)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 0.95))
+    ax.imshow(segment_overlay(img, lab))
+    _label_texts(ax, lab, None)
+    ax.set_axis_off()
+    ax.set_title(title or f"{len(np.unique(lab[lab >= 0]))} segments", fontsize=10)
+    return _save(fig, out)
+
+
+def plot_matches(rgb_stored: np.ndarray, labels_stored: np.ndarray, rgb_query: np.ndarray,
+                 labels_query: np.ndarray, pairs: list[tuple[int, int, float, bool]],
+                 path: str | os.PathLike[str], title: str | None = None) -> Path:
+    """Save stored (left) and query (right) frames side by side, matched segments joined by lines.
+
+    ``pairs`` holds ``(stored id, query id, chi-square distance, correct)``; a correct pair is drawn in
+    green, a wrong one in red, and only the matched segments are coloured.
+    """
+    img_s, lab_s = _check_image_pair(rgb_stored, labels_stored)
+    img_q, lab_q = _check_image_pair(rgb_query, labels_query)
+    if img_s.shape != img_q.shape:
+        raise ValueError(f"both frames must have the same size, got {img_s.shape} and {img_q.shape}")
+    out = _check_out(path)
+    h, w = lab_s.shape
+    # colour each pair alike in both frames
+    keep_s = np.full(lab_s.shape, -1, np.int64)
+    keep_q = np.full(lab_q.shape, -1, np.int64)
+    for i, (s, q, _, _) in enumerate(pairs):
+        keep_s[lab_s == s] = i
+        keep_q[lab_q == q] = i
+    both = np.concatenate([segment_overlay(img_s, keep_s), segment_overlay(img_q, keep_q)], axis=1)
+    fig = _figure(12.0, 12.0 * h / (2 * w) + 0.5)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 0.93))
+    ax.imshow(both)
+    for s, q, d, ok in pairs:
+        vs, us = np.nonzero(lab_s == s)
+        vq, uq = np.nonzero(lab_q == q)
+        if not (vs.size and vq.size):
+            continue
+        a = (float(np.median(us)), float(np.median(vs)))
+        b = (float(np.median(uq)) + w, float(np.median(vq)))
+        ax.plot([a[0], b[0]], [a[1], b[1]], color="lime" if ok else "red", linewidth=1.2)
+        ax.text(*a, str(int(s)), fontsize=7, color="white", ha="center", va="center",
+                bbox={"facecolor": "black", "alpha": 0.5, "pad": 1, "linewidth": 0})
+        ax.text(*b, f"{int(q)} ({d:.0f})", fontsize=7, color="white", ha="center", va="center",
+                bbox={"facecolor": "black", "alpha": 0.5, "pad": 1, "linewidth": 0})
+    ax.set_axis_off()
+    ax.set_title(title or "stored (left) / query (right): green correct, red wrong", fontsize=10)
+    return _save(fig, out)
+
+
+def plot_distance_histogram(correct: np.ndarray, wrong: np.ndarray, path: str | os.PathLike[str],
+                            threshold: float | None = None, title: str | None = None) -> Path:
+    """Save a histogram of best chi-square distances of correct vs wrong nearest neighbours."""
+    out = _check_out(path)
+    c = np.asarray(correct, dtype=np.float64).ravel()
+    wr = np.asarray(wrong, dtype=np.float64).ravel()
+    c, wr = c[np.isfinite(c)], wr[np.isfinite(wr)]
+    fig = _figure(7.0, 4.0)
+    ax = fig.add_subplot(1, 1, 1)
+    top = max(float(np.max(np.r_[c, wr, 1.0])), threshold or 0.0)
+    bins = np.linspace(0.0, top * 1.05, 31)
+    ax.hist([c, wr], bins=bins, color=["tab:green", "tab:red"], label=[f"correct ({c.size})", f"wrong ({wr.size})"],
+            stacked=False)
+    if threshold is not None:
+        ax.axvline(threshold, color="k", linestyle="--", linewidth=1, label=f"threshold {threshold:g}")
+    ax.set_xlabel("best chi-square distance")
+    ax.set_ylabel("query segments")
+    ax.legend(fontsize=8)
+    ax.set_title(title or "Best match distance, correct vs wrong (by ground truth)", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, out)

@@ -15,13 +15,13 @@ building:
 spawn: {x: -10.0, y: -2.0, yaw_deg: 0.0}
 
 racks:
-  - {center: [-7.25, -9.0], count: 5}   # A, along the south wall
-  - {center: [-7.25, -5.0], count: 5}   # B  } back to back
-  - {center: [-7.25, -4.0], count: 5}   # C  }
-  - {center: [-7.25, 0.0], count: 5}    # D  } back to back
-  - {center: [-7.25, 1.0], count: 5}    # E  }
-  - {center: [-7.25, 5.0], count: 5}    # F  } back to back
-  - {center: [-7.25, 6.0], count: 5}    # G  }
+  - {center: [-7.25, -9.0], count: 5, area: A}   # A, along the south wall
+  - {center: [-7.25, -5.0], count: 5, area: B}   # B  } back to back
+  - {center: [-7.25, -4.0], count: 5, area: C}   # C  }
+  - {center: [-7.25, 0.0], count: 5, area: D}    # D  } back to back
+  - {center: [-7.25, 1.0], count: 5, area: E}    # E  }
+  - {center: [-7.25, 5.0], count: 5, area: F}    # F  } back to back
+  - {center: [-7.25, 6.0], count: 5, area: G}    # G  }
 
 pillars:
   - {position: [0.3, -4.5], side_deg: 0.0}
@@ -69,3 +69,81 @@ randomisation:
   pallet_fill: 1.0
   pallet_jitter: 0.10
   pallet_yaw_jitter_deg: 5.0
+
+# Scripted patrol (lt_env.policies.WaypointPatrol): east along the spawn aisle (rows C | D), north along
+# the walkway east of the pillars, west down the aisle between rows E | F and back the same way.
+patrol:
+  - [-10.0, -2.0]
+  - [2.2, -2.0]
+  - [2.2, 3.0]
+  - [-10.0, 3.0]
+  - [2.2, 3.0]
+  - [2.2, -2.0]
+
+# Dynamic actors: the forklift loops through the open east hall and stands at its parking bay for a
+# while; a worker walks up and down between the staging area and the pillars. Both stop for the robot.
+actors:
+  - name: forklift
+    kind: forklift
+    waypoints: [[13.0, 5.5], [13.0, -4.8], [9.8, -4.8], [9.8, 5.5]]
+    mode: loop
+    speed: 1.5
+    stops: [{at: 0, wait: 8.0}, {at: 2, wait: 3.0}]
+  - name: worker_0
+    kind: person
+    waypoints: [[6.8, -4.5], [6.8, 5.5]]
+    mode: back_and_forth
+    speed: 1.2
+    stops: [{at: 1, wait: 4.0}]
+
+# Semi-static changes between (and during) sessions. Session 0 is the seed's base layout.
+schedule:
+  description: "Thesis Fig. 4.10 on rows C and D plus random churn elsewhere"
+  changes:
+    # Rows C and D beside the spawn aisle: full (session 0) -> 30 % missing -> empty -> full again.
+    - pattern: {name: random_missing, fraction: 0.3, select: {area: [C, D]}}
+      trigger: {session: 1}
+    - pattern: {name: empty, select: {area: [C, D]}}
+      trigger: {session: 2}
+    - pattern: {name: full, select: {area: [C, D]}}
+      trigger: {session: 3}
+    # Elsewhere, every session: each box goes with probability 0.05, some missing ones come back home,
+    # a few move to free slots of their row's racks, two of row E swap places, and a spare replaces one of F.
+    - action: remove
+      select: {category: box, area: [A, B, E, F, G]}
+      trigger: {every: 1, probability: 0.05}
+    - action: appear
+      select: {category: box, area: [A, B, E, F, G]}
+      trigger: {every: 1, fraction: 0.03}
+    - action: move
+      select: {category: box, area: [A, B]}
+      to: {free_slot: {}}
+      trigger: {every: 1, fraction: 0.02}
+    - action: swap
+      select: {category: box, area: E}
+      trigger: {every: 1, fraction: 0.04}
+    - action: replace
+      select: {category: box, area: F}
+      with: {tags: [spare]}
+      trigger: {every: 2, fraction: 0.05}
+    - action: remove
+      select: {category: pallet}
+      trigger: {every: 1, probability: 0.15}
+    - action: appear
+      select: {category: pallet}
+      trigger: {every: 1, fraction: 0.5}
+    # During every session, 8 s after the start (postponed while a camera sees the box).
+    - action: remove
+      select: {category: box, area: [F, G]}
+      trigger: {every: 1, start: 0, time: 8.0, fraction: 0.05}
+
+# Light per session (TinyRenderer): daylight, then dusk and night visits; sensor ageing per session.
+lighting:
+  cycle: [day, day, day, dusk, day, night]
+  times: [{session: 4, time: 20.0, preset: dusk}]
+
+ageing:
+  depth_noise_scale_per_session: 0.05
+  rgb_noise_std_per_session: 0.3
+  extrinsic_drift_deg_per_session: 0.05
+  extrinsic_drift_m_per_session: 0.001

@@ -121,13 +121,17 @@ def projection_matrix(
     return tuple(float(x) for x in P.T.reshape(-1))
 
 
+_EYE3 = np.eye(3)
+
+
 def _check_pose(T: np.ndarray, name: str) -> np.ndarray:
     arr = np.asarray(T, dtype=np.float64)
     if arr.shape != (4, 4) or not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: expected a finite 4x4 homogeneous transform, got shape {arr.shape}")
     R = arr[:3, :3]
-    orthonormal = np.allclose(R @ R.T, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0
-    if not orthonormal or np.any(arr[3] != (0, 0, 0, 1)):
+    # Cheap checks (this runs every frame): R R^T = I to 1e-6 and det(R) = +1 via the triple product.
+    orthonormal = float(np.abs(R @ R.T - _EYE3).max()) <= 1e-6 and float(np.dot(R[0], np.cross(R[1], R[2]))) > 0
+    if not orthonormal or arr[3].tolist() != [0.0, 0.0, 0.0, 1.0]:
         raise ValueError(f"{name}: rotation part is not orthonormal or last row is not [0,0,0,1]")
     return arr
 
@@ -140,16 +144,18 @@ def _invert_pose(T: np.ndarray) -> np.ndarray:
     return out
 
 
-def view_matrix_array(T_world_optical: np.ndarray) -> np.ndarray:
-    """World -> OpenGL eye transform (4x4, row-major) for a camera whose optical frame pose is given."""
-    T = _check_pose(T_world_optical, "T_world_optical")
+def view_matrix_array(T_world_optical: np.ndarray, check: bool = True) -> np.ndarray:
+    """World -> OpenGL eye transform (4x4, row-major) for a camera whose optical frame pose is given.
+
+    ``check=False`` skips validating the pose (for the per-frame path, where it comes from the robot model).
+    """
+    T = _check_pose(T_world_optical, "T_world_optical") if check else np.asarray(T_world_optical, dtype=np.float64)
     return _OPTICAL_TO_GL @ _invert_pose(T)
 
 
-def view_matrix(T_world_optical: np.ndarray) -> tuple[float, ...]:
+def view_matrix(T_world_optical: np.ndarray, check: bool = True) -> tuple[float, ...]:
     """:func:`view_matrix_array` as the 16 column-major floats ``p.getCameraImage`` takes."""
-    V = view_matrix_array(T_world_optical)
-    return tuple(float(x) for x in V.T.reshape(-1))
+    return tuple(view_matrix_array(T_world_optical, check).T.reshape(-1).tolist())
 
 
 def linearize_depth(zbuf: np.ndarray, near: float, far: float) -> np.ndarray:

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from lt_env.config import DepthNoiseConfig
+from lt_env.sensors.kernels import d435_noise
 
 __all__ = ["D435DepthNoise", "depth_edges"]
 
@@ -63,8 +64,13 @@ class D435DepthNoise:
         """Axial standard deviation (m) of the depth noise at depth ``z`` (m)."""
         return self.k * np.square(z)
 
-    def apply(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """A new float32 depth image with noise, quantisation and edge dropout; 0 stays 0."""
+    def apply(
+        self, depth: np.ndarray, rng: np.random.Generator, valid_range: tuple[float, float] | None = None
+    ) -> np.ndarray:
+        """A new float32 depth image with noise, quantisation and edge dropout; 0 stays 0.
+
+        With ``valid_range=(zmin, zmax)`` noisy readings outside it read 0 as well (a sensor's invalid).
+        """
         z = np.asarray(depth)
         if z.ndim != 2 or z.dtype.kind != "f":
             raise ValueError(f"depth: expected a float H x W image, got {z.dtype} shape {z.shape}")
@@ -73,24 +79,11 @@ class D435DepthNoise:
         if not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
         cfg = self.config
-        z = z.astype(np.float32, copy=False)
-        valid = z > 0
+        z = np.ascontiguousarray(z, dtype=np.float32)
         # Draw full-size arrays every frame so the generator's stream does not depend on the scene.
         noise = rng.standard_normal(z.shape, dtype=np.float32)
         drop_u = rng.random(z.shape, dtype=np.float32)
-        out = z * z
-        out *= np.float32(self.k)
-        out *= noise
-        out += z
-        if cfg.depth_unit > 0:
-            unit = np.float32(cfg.depth_unit)
-            out /= unit
-            np.rint(out, out=out)
-            out *= unit
-        if cfg.edge_dropout > 0:
-            edges = depth_edges(z, cfg.edge_threshold)
-            valid &= ~(edges & (drop_u < np.float32(cfg.edge_dropout)))
-        # A reading that noise or rounding pushes to <= 0 reads as invalid, like a sensor's 0.
-        valid &= out > 0
-        out[~valid] = 0.0
-        return out
+        zmin, zmax = valid_range if valid_range is not None else (0.0, np.inf)
+        return d435_noise(
+            z, noise, drop_u, self.k, cfg.depth_unit, cfg.edge_threshold, cfg.edge_dropout, float(zmin), float(zmax)
+        )

@@ -22,7 +22,9 @@ from lt_env.sensors.camera_model import (
     scale_intrinsics,
     view_matrix,
 )
+from lt_env.sensors.culling import FrustumCuller
 from lt_env.sensors.depth_noise import D435DepthNoise
+from lt_env.sensors.kernels import linearize_depth_into
 
 __all__ = ["DEFAULT_LIGHT", "LIGHT_KEYS", "RGBDCamera", "decode_segmentation"]
 
@@ -127,6 +129,8 @@ class RGBDCamera:
         # Linearisation constants, float64: z = a / (far - b * d).
         self._a = self.far * self.near
         self._b = self.far - self.near
+        # Optional view-frustum culler shared by the cameras of one client (TinyRenderer only).
+        self.culler: FrustumCuller | None = None
         self._zmin = float(config.min_depth)
         self._zmax = float(config.max_depth)
 
@@ -136,6 +140,8 @@ class RGBDCamera:
         """Render once: rgb (H, W, 3) uint8, depth (H, W) float32 metres (invalid 0), raw seg (H, W) int32."""
         kwargs = _light_kwargs(light)
         view = view_matrix(T_world_optical)
+        if self.culler is not None:
+            self.culler.cull(T_world_optical, self.K, self.width, self.height, self.near, self.far)
         h, w = self.height, self.width
         _, _, rgba, zbuf, seg = p.getCameraImage(
             w,
@@ -149,13 +155,10 @@ class RGBDCamera:
         )
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3]
         seg = np.asarray(seg, dtype=np.int32).reshape(h, w)
-        z = np.asarray(zbuf, dtype=np.float64).reshape(h, w)
         # z = far * near / (far - (far - near) * d), in float64 (float32 d crowds near 1 far away).
-        z *= -self._b
-        z += self.far
-        np.divide(self._a, z, out=z)
-        depth = z.astype(np.float32)
-        depth[(z < self._zmin) | (z > self._zmax)] = 0.0
+        zb = np.asarray(zbuf, dtype=np.float32).reshape(-1)
+        depth = np.empty((h, w), np.float32)
+        linearize_depth_into(zb, self._a, self._b, self.far, self._zmin, self._zmax, depth)
         return rgb, depth, seg
 
     def observe(
@@ -167,8 +170,7 @@ class RGBDCamera:
         """
         rgb, depth, seg = self.render(T_world_optical, light)
         if rng is not None and self.noise.config.enabled:
-            depth = self.noise.apply(depth, rng)
-            depth[(depth < self._zmin) | (depth > self._zmax)] = 0.0
+            depth = self.noise.apply(depth, rng, valid_range=(self._zmin, self._zmax))
         return rgb, depth, seg
 
     def info(self, T_base_optical: np.ndarray) -> dict:

@@ -302,6 +302,11 @@ class World:
         self._require_built()
         self._apply(sample_layout(self.scenario, self.spec, rng))
 
+    def set_layout(self, layout: Layout) -> None:
+        """Move the bodies to ``layout`` (copied; creates no bodies)."""
+        self._require_built()
+        self._apply(Layout(layout.present.copy(), layout.poses.copy(), layout.slot_of.copy()))
+
     def _apply(self, layout: Layout) -> None:
         self._layout = layout
         for oid in self._movable:
@@ -391,28 +396,103 @@ class World:
         Boxes also give ``slot`` (index or None), ``rack`` / ``level`` of that slot, ``variant`` (size
         name) and ``size`` (m); other objects have None there.
         """
+        return [self.object_entry(o.id) for o in self._objects]
+
+    def object_entry(self, oid: int) -> dict:
+        """One row of :meth:`objects` (a new dict), for refreshing single entries cheaply."""
         lay = self._layout
-        variants = self.scenario.boxes.variants
-        out = []
-        for o in self._objects:
-            slot = int(lay.slot_of[o.id])
-            s = self.spec.slots[slot] if slot >= 0 else None
-            out.append(
-                {
-                    "id": o.id,
-                    "name": o.name,
-                    "class": o.cls,
-                    "category": o.category,
-                    "present": bool(lay.present[o.id]),
-                    "pose": [float(v) for v in lay.poses[o.id]],
-                    "slot": slot if s is not None else None,
-                    "rack": s.rack_id if s is not None else None,
-                    "level": s.level if s is not None else None,
-                    "variant": variants[o.variant].name if o.variant >= 0 else None,
-                    "size": list(o.parts[0].size) if o.category == "box" else None,
-                }
-            )
-        return out
+        o = self._objects[oid]
+        slot = int(lay.slot_of[oid])
+        s = self.spec.slots[slot] if slot >= 0 else None
+        return {
+            "id": o.id,
+            "name": o.name,
+            "class": o.cls,
+            "category": o.category,
+            "present": bool(lay.present[oid]),
+            "pose": [float(v) for v in lay.poses[oid]],
+            "slot": slot if s is not None else None,
+            "rack": s.rack_id if s is not None else None,
+            "level": s.level if s is not None else None,
+            "variant": self.scenario.boxes.variants[o.variant].name if o.variant >= 0 else None,
+            "size": list(o.parts[0].size) if o.category == "box" else None,
+        }
+
+    def set_planar(self, oid: int, x: float, y: float, yaw: float) -> None:
+        """Move present movable object ``oid`` on the floor (an actor's step): no checks, no mask refresh."""
+        o = self._objects[oid]
+        pose = pose7(x, y, o.z, yaw)
+        self._layout.poses[oid] = pose
+        self._move(oid, pose)
+
+    def apply_states(self, states: dict[int, tuple[bool, Any, int | None]]) -> list[int]:
+        """Set many movable objects at once: id -> (present, pose, slot); returns the ids that changed.
+
+        Only bodies whose presence, pose or slot differ are moved; the mask table is refreshed once.
+        """
+        self._require_built()
+        lay = self._layout
+        changed = []
+        for oid, (present, pose, slot) in states.items():
+            self._check_movable(oid)
+            arr = np.asarray(pose, dtype=np.float64) if present else park_pose(oid)
+            s = -1 if (slot is None or not present) else int(slot)
+            if bool(lay.present[oid]) == bool(present) and lay.slot_of[oid] == s and np.array_equal(
+                lay.poses[oid], arr
+            ):
+                continue
+            lay.present[oid] = bool(present)
+            lay.poses[oid] = arr
+            lay.slot_of[oid] = s
+            self._move(oid, arr)
+            changed.append(oid)
+        if changed:
+            self._refresh_visible()
+        return changed
+
+    def pose_of(self, oid: int) -> np.ndarray:
+        """Current pose (x, y, z, qx, qy, qz, qw) of object ``oid`` (its parking spot when absent)."""
+        return self._layout.poses[oid]
+
+    def layout(self) -> Layout:
+        """A copy of the current arrangement."""
+        lay = self._layout
+        return Layout(lay.present.copy(), lay.poses.copy(), lay.slot_of.copy())
+
+    def footprint_at(self, oid: int, pose: Any) -> np.ndarray:
+        """Footprint polygon (N, 2) of object ``oid`` at ``pose`` (x, y, z, quat), for maps."""
+        return world_footprint(self._objects[oid], np.asarray(pose, dtype=np.float64))
+
+    def corners_at(self, oid: int, pose: Any) -> np.ndarray:
+        """The 8 corners (8, 3) of object ``oid``'s bounding box at ``pose``, in the world (view checks)."""
+        lo, hi = self._extent(oid)
+        c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        q = np.asarray(pose, dtype=np.float64)
+        x, y, z, w = q[3:7]
+        R = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+        return c @ R.T + q[:3]
+
+    def _extent(self, oid: int) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounds (lo, hi) of an object's parts in its own frame (rotations of parts ignored)."""
+        key = ("extent", oid)
+        if key not in self._shape_cache:
+            los, his = [], []
+            for q in self._objects[oid].parts:
+                if q.kind == "cylinder":
+                    r = max(q.size[0], q.size[2] / 2.0)
+                    half = np.array([r, r, r])
+                else:
+                    half = np.asarray(q.size, dtype=np.float64) / 2.0
+                los.append(np.asarray(q.pos) - half)
+                his.append(np.asarray(q.pos) + half)
+            self._shape_cache[key] = (np.min(los, axis=0), np.max(his, axis=0))
+        return self._shape_cache[key]
 
     def slot_table(self) -> list[dict]:
         """Shelf slots: id, rack (object id), level, width/depth/clear_height (m), pose on the board top."""

@@ -20,9 +20,11 @@ from lt_env.world.models import (
     CARDBOARD_TEXTURES,
     GUARD_RGBA,
     NO_BOTTOM,
+    PALETTE,
     PILLAR_RGBA,
     RED_RGBA,
     WALL_RGBA,
+    WOOD_RGBA,
     Part,
     forklift_parts,
     pallet_parts,
@@ -40,6 +42,7 @@ __all__ = [
     "Slot",
     "WorldSpec",
     "box_corners",
+    "person_parts",
     "pose7",
     "sample_layout",
     "line_outline",
@@ -60,11 +63,13 @@ CATEGORIES = (
     "pallet",
     "box",
     "forklift",
+    "person",
 )
 CLASS_OF = {c: "static" for c in CATEGORIES} | {
     "box": "semi_static",
     "pallet": "semi_static",
     "forklift": "dynamic",
+    "person": "dynamic",
 }
 
 LINE_Z = 0.004  # m, floor markings float this far above the floor (no z-fighting)
@@ -394,7 +399,36 @@ def world_spec(s: Scenario) -> WorldSpec:
             parts,
             _bbox_footprint(parts),
         )
+    for a in s.actors:  # walking people (the forklift actor drives the forklift above)
+        if a.kind != "person":
+            continue
+        (x0, y0), (x1, y1) = a.path.waypoints[0], a.path.waypoints[1]
+        parts = person_parts(a.figure)
+        b.add(
+            "person",
+            a.name,
+            f"actors[{s.actors.index(a)}]",
+            (x0, y0),
+            0.0,
+            math.atan2(y1 - y0, x1 - x0),
+            parts,
+            _circle(a.figure.body_radius),
+        )
     return WorldSpec(tuple(b.objects), tuple(slots))
+
+
+def _nearest_palette(rgba) -> tuple[float, float, float, float]:
+    return min(PALETTE, key=lambda c: sum((a - b) ** 2 for a, b in zip(c, rgba, strict=True)))
+
+
+def person_parts(figure) -> list[Part]:
+    """A walking figure (:class:`lt_env.actors.WalkingFigure`) as a body cylinder and a head cylinder."""
+    body_h = figure.height - 2.0 * figure.head_radius
+    r, hr = figure.body_radius, figure.head_radius
+    return [
+        Part("cylinder", (r, r, body_h), (0, 0, body_h / 2.0), rgba=_nearest_palette(figure.color)),
+        Part("cylinder", (hr, hr, 2.0 * hr), (0, 0, figure.height - hr), rgba=WOOD_RGBA),
+    ]
 
 
 def world_footprint(o: ObjectSpec, pose: np.ndarray | None = None) -> np.ndarray:

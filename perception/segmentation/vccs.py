@@ -31,6 +31,8 @@ from .voxel_grid import VoxelGrid, _morton, compute_voxel_normals, voxelize
 
 __all__ = ["VCCSResult", "expand_supervoxels", "select_seeds", "supervoxel_clustering"]
 
+_BOUND_EPS = 1e-9  # safety margin over float64 round-off in the distances and the drift sums
+
 
 @dataclass
 class VCCSResult:
@@ -192,6 +194,19 @@ def _dist(cent, h, feat, n, wc, ws, wn, inv_seed):
 
 
 @nb.njit(cache=True)
+def _centroid_move(prev, cent, h, wc, ws, wn, inv_seed):
+    """Bound on how much a centroid change can lower any voxel's distance to it (triangle
+    inequality on each term; the normal term changes by at most |n_new - n_old| for a unit
+    voxel normal). NaN (a NaN normal) disables the bounds of this helper for good."""
+    sx = sr = sn = 0.0
+    for a in range(3):
+        sx += (cent[h, a] - prev[a]) ** 2
+        sr += (cent[h, 3 + a] - prev[3 + a]) ** 2
+        sn += (cent[h, 6 + a] - prev[6 + a]) ** 2
+    return ws * np.sqrt(sx) * inv_seed + wc * np.sqrt(sr) / 255.0 + wn * np.sqrt(sn)
+
+
+@nb.njit(cache=True, inline="always")
 def _push(pool_v, pool_next, head, h, v, used):
     """Append voxel v to helper h's candidate list (a linked list in a growable pool)."""
     if used == pool_v.shape[0]:
@@ -206,15 +221,18 @@ def _push(pool_v, pool_next, head, h, v, used):
     return pool_v, pool_next, used + 1
 
 
-@nb.njit(cache=True)
-def _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next, head, used):
+@nb.njit(cache=True, inline="always")
+def _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next, head, used, bound):
     """Move voxel n from helper g (-1: none) to h, keeping the foreign-neighbour counts and the
-    candidate lists (a voxel whose count becomes positive joins its owner's list)."""
+    candidate lists (a voxel whose count becomes positive joins its owner's list); the cached
+    test bounds of n and its neighbours become invalid (their sets of tests change)."""
     f = 0
+    bound[n] = -np.inf
     for k in range(ptr[n], ptr[n + 1]):
         m = idx[k]
         if m == n:
             continue
+        bound[m] = -np.inf
         om = owner[m]
         if om != h:
             f += 1
@@ -268,12 +286,16 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
     cand = np.empty(nv + 1, np.int64)
     turn = 0
     inv_seed = 1.0 / seed_res
+    bound = np.full(nv, -np.inf)  # per owned voxel: least (test distance - stored distance) + drift
+    drift = np.zeros(nh)  # per helper: summed bounds on how much any distance to it has dropped
+    prev = np.empty(9)
     for h in range(nh):
         n = seeds[h]
         g = owner[n]
         if g >= 0:
             zombie[g] = n  # g keeps n in its leaf set (and sums) although h owns it now
-        pool_v, pool_next, used = _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next, head, used)
+        pool_v, pool_next, used = _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next, head, used,
+                                        bound)
         size[h] += 1
         _add(sums, h, 1.0, feat, n)
 
@@ -301,6 +323,10 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                 m_c += 1
             for j in range(m_c):
                 v = cand[j]
+                own = owner[v] == h  # False for the zombie: no cached bound
+                if own and bound[v] - drift[h] > _BOUND_EPS:
+                    continue  # every test of v fails by more than h's centroid has moved since
+                slack = np.inf
                 for k in range(ptr[v], ptr[v + 1]):
                     n = idx[k]
                     if owner[n] == h:
@@ -310,14 +336,18 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                     dz = cent[h, 2] - feat[n, 2]
                     spatial = np.sqrt(dx * dx + dy * dy + dz * dz) * inv_seed * ws
                     if spatial >= dist[n]:
+                        slack = min(slack, spatial - dist[n])
                         continue  # the other terms are >= 0 (or NaN): no steal, as with the full sum
                     d = _dist(cent, h, feat, n, wc, ws, wn, inv_seed)
                     if not d < dist[n]:
+                        # NaN: no bound (a NaN centroid normal may become finite)
+                        slack = min(slack, d - dist[n]) if d == d else -np.inf
                         continue
+                    slack = -np.inf
                     dist[n] = d
                     g = owner[n]
                     pool_v, pool_next, used = _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next,
-                                                    head, used)
+                                                    head, used, bound)
                     if g >= 0:
                         size[g] -= 1
                         last_change[g] = it
@@ -329,6 +359,8 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                         _add(sums, h, 1.0, feat, n)
                     last_change[h] = it
                     changed = True
+                if own and owner[v] == h and slack > -np.inf:
+                    bound[v] = slack + drift[h]
             for j in range(m_c):  # survivors stay candidates
                 v = cand[j]
                 if owner[v] == h and foreign[v] > 0:
@@ -340,11 +372,14 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
             if size[h] == 0:
                 alive[h] = False
                 continue
+            for a in range(9):
+                prev[a] = cent[h, a]
             for a in range(6):
                 cent[h, a] = sums[h, a] / size[h]
             ln = np.sqrt(sums[h, 6] ** 2 + sums[h, 7] ** 2 + sums[h, 8] ** 2)
             for a in range(6, 9):  # Eigen's normalize() leaves a zero vector alone; NaN stays NaN
                 cent[h, a] = sums[h, a] / ln if ln > 0 else sums[h, a]
+            drift[h] += _centroid_move(prev, cent, h, wc, ws, wn, inv_seed)
         rounds = it
         if used > 8 * nv + 1024:  # compact the candidate pool
             new_v = np.empty(max(16, 4 * nv), np.int64)

@@ -96,7 +96,8 @@ def _hash_slot(table_keys: np.ndarray, code: np.int64) -> np.int64:
 
 
 @nb.njit(cache=True)
-def _voxelize_kernel(g, valid, origin, res, dims, pts, cols):
+def _assign_voxels(g, valid, origin, res, dims):
+    """Voxel id (first-seen order) of each point via a hash of its linear grid code; the codes."""
     n = g.shape[0]
     ny, nz = dims[1] + 2, dims[2] + 2
     size = 1024
@@ -105,10 +106,6 @@ def _voxelize_kernel(g, valid, origin, res, dims, pts, cols):
     table_keys = np.full(size, -1, np.int64)
     table_vals = np.empty(size, np.int64)
     first = np.full(n, -1, np.int64)
-    codes = np.empty(n, np.int64)
-    sx = np.empty((n, 3))
-    sc = np.empty((n, 3))
-    cnt = np.empty(n, np.int64)
     nv = 0
     last_code = np.int64(-1)
     last_id = -1
@@ -119,37 +116,32 @@ def _voxelize_kernel(g, valid, origin, res, dims, pts, cols):
         ky = np.int64((g[i, 1] - origin[1]) / res)
         kz = np.int64((g[i, 2] - origin[2]) / res)
         c = ((kx + 1) * ny + (ky + 1)) * nz + (kz + 1)
-        if c == last_code:
-            vid = last_id
-        else:
+        if c != last_code:
             h = _hash_slot(table_keys, c)
             if table_keys[h] == -1:
                 table_keys[h] = c
                 table_vals[h] = nv
-                codes[nv] = c
-                sx[nv] = 0.0
-                sc[nv] = 0.0
-                cnt[nv] = 0
-                vid = nv
+                last_id = nv
                 nv += 1
                 if 2 * nv > size:  # keep the load factor below 1/2
+                    old_k, old_v = table_keys, table_vals
                     size *= 2
                     table_keys = np.full(size, -1, np.int64)
                     table_vals = np.empty(size, np.int64)
-                    for u in range(nv):
-                        hu = _hash_slot(table_keys, codes[u])
-                        table_keys[hu] = codes[u]
-                        table_vals[hu] = u
+                    for u in range(old_k.shape[0]):
+                        if old_k[u] != -1:
+                            hu = _hash_slot(table_keys, old_k[u])
+                            table_keys[hu] = old_k[u]
+                            table_vals[hu] = old_v[u]
             else:
-                vid = table_vals[h]
+                last_id = table_vals[h]
             last_code = c
-            last_id = vid
-        first[i] = vid
-        cnt[vid] += 1
-        for d in range(3):
-            sx[vid, d] += pts[i, d]
-            sc[vid, d] += cols[i, d]
-    return first, codes[:nv], sx[:nv], sc[:nv], cnt[:nv]
+        first[i] = last_id
+    codes = np.empty(nv, np.int64)
+    for u in range(table_keys.shape[0]):
+        if table_keys[u] != -1:
+            codes[table_vals[u]] = table_keys[u]
+    return first, codes
 
 
 @nb.njit(cache=True)
@@ -194,8 +186,9 @@ def _neighbour_pairs(codes, lin, dims):
 
 
 @nb.njit(cache=True)
-def _finish_grid(order, first, sx, sc, cnt, pairs_a, pairs_b, deg, keys):
-    """Put voxels in depth-first (Morton) order and build the neighbour CSR (self first)."""
+def _finish_grid(order, first, pts, cols, pairs_a, pairs_b, deg, keys):
+    """Put voxels in depth-first (Morton) order, average their points (in point order) and build the
+    neighbour CSR (self first)."""
     nv = order.shape[0]
     n = first.shape[0]
     m = pairs_a.shape[0]
@@ -209,8 +202,7 @@ def _finish_grid(order, first, sx, sc, cnt, pairs_a, pairs_b, deg, keys):
         ptr[v + 1] += ptr[v]
     fill = ptr[:-1].copy()
     idx = np.empty(ptr[nv], np.int64)
-    for v in range(nv):
-        r = rank[v]
+    for r in range(nv):
         idx[fill[r]] = r
         fill[r] += 1
     for e in range(m):
@@ -220,21 +212,25 @@ def _finish_grid(order, first, sx, sc, cnt, pairs_a, pairs_b, deg, keys):
         fill[a] += 1
         idx[fill[b]] = a
         fill[b] += 1
-    xyz = np.empty((nv, 3))
-    rgb = np.empty((nv, 3))
-    counts = np.empty(nv, np.int64)
-    okeys = np.empty((nv, 3), np.int64)
-    for v in range(nv):
-        r = rank[v]
-        counts[r] = cnt[v]
-        for d in range(3):
-            xyz[r, d] = sx[v, d] / cnt[v]
-            rgb[r, d] = sc[v, d] / cnt[v]
-            okeys[r, d] = keys[v, d]
+    xyz = np.zeros((nv, 3))
+    rgb = np.zeros((nv, 3))
+    counts = np.zeros(nv, np.int64)
     point_voxel = np.full(n, -1, np.int64)
     for i in range(n):
         if first[i] >= 0:
-            point_voxel[i] = rank[first[i]]
+            r = rank[first[i]]
+            point_voxel[i] = r
+            counts[r] += 1
+            for d in range(3):
+                xyz[r, d] += pts[i, d]
+                rgb[r, d] += cols[i, d]
+    okeys = np.empty((nv, 3), np.int64)
+    for v in range(nv):
+        r = rank[v]
+        for d in range(3):
+            xyz[r, d] /= counts[r]
+            rgb[r, d] /= counts[r]
+            okeys[r, d] = keys[v, d]
     return point_voxel, xyz, rgb, counts, okeys, ptr, idx
 
 
@@ -254,12 +250,11 @@ def voxelize(
     dims = np.floor((hi - origin) / res).astype(np.int64) + 1
     if dims.max() >= (1 << 21) or np.prod(dims.astype(float) + 2) >= 2.0**62:
         raise ValueError(f"voxel_resolution={resolution} gives too many voxels along an axis: {dims}")
-    first, codes, sx, sc, cnt = _voxelize_kernel(
-        g, valid, origin, res, dims, p32, np.ascontiguousarray(colors255, dtype=np.float32))
+    first, codes = _assign_voxels(g, valid, origin, res, dims)
     lin = np.argsort(codes)  # numpy's sort is several times faster than numba's
     pa, pb, deg, keys, mort = _neighbour_pairs(codes, lin, dims)
-    point_voxel, xyz, rgb, cnt, keys, ptr, idx = _finish_grid(np.argsort(mort), first, sx, sc, cnt, pa, pb,
-                                                              deg, keys)
+    point_voxel, xyz, rgb, cnt, keys, ptr, idx = _finish_grid(
+        np.argsort(mort), first, p32, np.ascontiguousarray(colors255, dtype=np.float32), pa, pb, deg, keys)
     return VoxelGrid(xyz, rgb, keys, point_voxel, cnt, ptr, idx)
 
 
@@ -267,7 +262,7 @@ def voxelize(
 # normals (PCL computePointNormal + eigen33 + flipNormalTowardsViewpoint)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _eig_small(a00, a01, a02, a11, a12, a22):
     """PCL eigen33 on a symmetric 3x3: (smallest eigenvalue, eigenvector via row cross products)."""
     scale = max(abs(a00), abs(a01), abs(a02), abs(a11), abs(a12), abs(a22))
@@ -325,7 +320,7 @@ def _smallest_eigvec(m: np.ndarray, out: np.ndarray) -> float:
     return lam
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _normal_from_moments(n, m, cx, cy, cz, vx, vy, vz):
     """Normal (flipped towards v) and curvature of points with count n and moments
     m = (sx, sy, sz, sxx, sxy, sxz, syy, syz, szz); c is the point the flip is judged at."""

@@ -1,0 +1,286 @@
+"""A small composable re-identification pipeline: RGB-D frame -> cloud -> segments -> VFH -> matches.
+
+Plain functions over small data types, no simulator imports, so the same code runs on logged or real
+frames. The steps, each usable on its own:
+
+1. :func:`frame_to_cloud` - back-project an RGB-D frame (camera frame, the thesis's distance cutoff);
+2. :func:`segment_cloud` - run any ``segment(points, colors) -> labels`` segmenter, then drop segments
+   with fewer than ``min_segment_points`` points and relabel 0..M-1;
+3. :func:`describe_segments` - per segment: voxel-grid down-sampling (so that the descriptor does not
+   depend on the distance-dependent point density), PCA normals (k nearest of the same segment) turned
+   to the camera, one 308-bin VFH
+   with the camera origin as viewpoint;
+4. :func:`match_segments` - k-NN of query descriptors among stored ones (:class:`VFHIndex`, exact
+   chi-square), the best kept when within ``threshold`` and, optionally, only when mutual.
+
+:func:`process_frame` chains 1-3 into a :class:`FrameSegments`. Ground truth is never used here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from perception.matching import DEFAULT_THRESHOLD, VFHIndex
+from perception.pointcloud import PointCloud, from_rgbd
+from perception.vfh import N_BINS, compute_vfh_batch
+
+__all__ = [
+    "Segmenter",
+    "PipelineConfig",
+    "FrameSegments",
+    "MatchResult",
+    "frame_to_cloud",
+    "segment_cloud",
+    "describe_segments",
+    "process_frame",
+    "match_segments",
+    "label_image",
+]
+
+
+class Segmenter(Protocol):
+    """Anything with ``segment(points, colors) -> labels`` (one int per point, -1 = none)."""
+
+    def segment(self, points: np.ndarray, colors: np.ndarray) -> np.ndarray: ...
+
+
+def _positive(name: str, value: object, allow_zero: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise ValueError(f"{name} must be finite and {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Parameters of the pipeline around the segmenter (lengths in metres)."""
+
+    min_depth: float = 0.0  # m, nearer points are dropped (0 itself is always invalid)
+    max_depth: float = 4.0  # m, distance cutoff along the optical axis (the thesis's speed-up)
+    min_segment_points: int = 300  # segments with fewer points are dropped before description
+    descriptor_leaf: float = 0.02  # m, per-segment voxel grid before normals + VFH; 0 = all points
+    normal_k: int = 12  # nearest points (same segment) of each PCA normal
+    size_component: bool = False  # VFH f4 (centroid distances, cm) filled: PCL's setFillSizeComponent
+    k: int = 6  # neighbours reported per query (the thesis's K)
+    threshold: float = DEFAULT_THRESHOLD  # chi-square distance above which a best match is rejected
+    mutual: bool = True  # keep a match only if the query is also the stored segment's best query
+
+    def __post_init__(self) -> None:
+        _positive("min_depth", self.min_depth, allow_zero=True)
+        if not (self.max_depth > self.min_depth):
+            raise ValueError(f"max_depth must be > min_depth ({self.min_depth}), got {self.max_depth!r}")
+        if not isinstance(self.min_segment_points, int | np.integer) or self.min_segment_points < 3:
+            raise ValueError(f"min_segment_points must be an integer >= 3, got {self.min_segment_points!r}")
+        _positive("descriptor_leaf", self.descriptor_leaf, allow_zero=True)
+        if not isinstance(self.normal_k, int | np.integer) or isinstance(self.normal_k, bool) or self.normal_k < 3:
+            raise ValueError(f"normal_k must be an integer >= 3, got {self.normal_k!r}")
+        if not isinstance(self.k, int | np.integer) or isinstance(self.k, bool) or self.k < 1:
+            raise ValueError(f"k must be a positive integer, got {self.k!r}")
+        _positive("threshold", self.threshold, allow_zero=True)
+        if not isinstance(self.mutual, bool | np.bool_):
+            raise ValueError(f"mutual must be a bool, got {self.mutual!r}")
+
+
+@dataclass(frozen=True)
+class FrameSegments:
+    """One processed frame: the cloud, a segment label per point and one descriptor per segment."""
+
+    cloud: PointCloud  # camera frame, with each point's source pixel
+    labels: np.ndarray  # (N,) int64 segment per point, 0..M-1, -1 = none / dropped
+    segment_ids: np.ndarray  # (M,) int64, = arange(M)
+    descriptors: np.ndarray  # (M, 308) float32 VFH
+    sizes: np.ndarray  # (M,) int64 points per segment
+    centroids: np.ndarray  # (M, 3) float64, camera frame (m)
+    pose: np.ndarray | None = None  # optional 4x4 camera -> world transform of the frame
+
+    def __len__(self) -> int:
+        return int(self.segment_ids.size)
+
+    def centroids_world(self) -> np.ndarray:
+        """Segment centroids in the world frame (needs ``pose``)."""
+        if self.pose is None:
+            raise ValueError("centroids_world: the frame has no pose")
+        return self.centroids @ self.pose[:3, :3].T + self.pose[:3, 3]
+
+
+@dataclass(frozen=True)
+class MatchResult:
+    """Matches of Q query segments among M stored ones."""
+
+    neighbours: np.ndarray  # (Q, k) int64 stored segment ids, nearest first, -1 padding
+    distances: np.ndarray  # (Q, k) float64 chi-square distances, inf padding
+    best: np.ndarray  # (Q,) int64 accepted stored id per query, -1 = no match
+
+
+def frame_to_cloud(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray,
+                   config: PipelineConfig | None = None) -> PointCloud:
+    """Back-project an RGB-D frame into the camera (optical) frame with the config's depth range."""
+    cfg = config or PipelineConfig()
+    return from_rgbd(rgb, depth, K, min_depth=cfg.min_depth, max_depth=cfg.max_depth)
+
+
+def _compact_labels(labels: np.ndarray, min_points: int) -> np.ndarray:
+    """Relabel to 0..M-1 (ascending old label); segments smaller than ``min_points`` -> -1."""
+    out = np.full(labels.shape[0], -1, np.int64)
+    ok = labels >= 0
+    if not ok.any():
+        return out
+    uniq, inv, cnt = np.unique(labels[ok], return_inverse=True, return_counts=True)
+    keep = cnt >= min_points
+    new = np.full(uniq.size, -1, np.int64)
+    new[keep] = np.arange(int(keep.sum()))
+    out[ok] = new[inv]
+    return out
+
+
+def segment_cloud(cloud: PointCloud, segmenter: Segmenter, min_segment_points: int = 1) -> np.ndarray:
+    """Segment ``cloud`` and return labels 0..M-1 per point; segments below ``min_segment_points`` get -1."""
+    if not hasattr(segmenter, "segment"):
+        raise ValueError(f"segmenter must have a segment(points, colors) method, got {segmenter!r}")
+    if len(cloud) == 0:
+        return np.zeros(0, np.int64)
+    labels = np.asarray(segmenter.segment(cloud.points, cloud.colors))
+    if labels.shape != (len(cloud),) or labels.dtype.kind not in "iu":
+        raise ValueError(f"segmenter returned labels of {labels.dtype} {labels.shape}, need int ({len(cloud)},)")
+    return _compact_labels(labels.astype(np.int64), int(min_segment_points))
+
+
+def _segment_voxels(points: np.ndarray, labels: np.ndarray, leaf: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centroids of the occupied (segment, voxel) cells: points of one segment only share a cell."""
+    ok = labels >= 0
+    pts, lab = points[ok], labels[ok]
+    if leaf <= 0 or pts.shape[0] == 0:
+        return pts, lab
+    cell = np.floor(pts / leaf).astype(np.int64)
+    cell -= cell.min(axis=0)
+    span = cell.max(axis=0) + 1
+    key = ((lab * span[2] + cell[:, 2]) * span[1] + cell[:, 1]) * span[0] + cell[:, 0]
+    uniq, inv = np.unique(key, return_inverse=True)
+    cnt = np.bincount(inv, minlength=uniq.size).astype(np.float64)
+    cen = np.stack([np.bincount(inv, pts[:, i], uniq.size) for i in range(3)], axis=1) / cnt[:, None]
+    seg = np.zeros(uniq.size, np.int64)
+    seg[inv] = lab
+    return cen, seg
+
+
+def _segment_normals(points: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
+    """PCA normals from the k nearest points of the same segment, turned towards the origin (the camera)."""
+    n = points.shape[0]
+    normals = np.zeros((n, 3))
+    if n < 3:
+        return normals
+    # Segments are moved far apart along x, so that a neighbour search never mixes two of them.
+    span = float(np.ptp(points[:, 0])) + 1.0e3
+    shifted = points.copy()
+    shifted[:, 0] += labels * span
+    kk = min(int(k), n)
+    dist, nb = cKDTree(shifted).query(shifted, k=kk)
+    same = dist < 0.5 * span  # False for neighbours from another segment (segments under k points)
+    diff = np.where(same[:, :, None], points[nb] - points[:, None, :], 0.0)
+    cnt = same.sum(axis=1).astype(np.float64)
+    mean = diff.sum(axis=1) / cnt[:, None]
+    cov = np.einsum("nki,nkj->nij", diff, diff) / cnt[:, None, None] - mean[:, :, None] * mean[:, None, :]
+    _, vecs = np.linalg.eigh(cov)
+    nrm = vecs[:, :, 0]
+    flip = np.einsum("ni,ni->n", nrm, -points) < 0
+    nrm[flip] *= -1.0
+    nrm[cnt < 3] = 0.0
+    return nrm
+
+
+def describe_segments(cloud: PointCloud, labels: np.ndarray, config: PipelineConfig | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """VFH per segment of a camera-frame cloud, viewpoint at the camera origin.
+
+    Returns ``(segment_ids (M,), descriptors (M, 308) float32, sizes (M,) points, centroids (M, 3))`` for
+    every label >= 0, ids ascending; sizes and centroids are over the original (not down-sampled) points.
+    """
+    cfg = config or PipelineConfig()
+    lab = np.asarray(labels)
+    if lab.shape != (len(cloud),) or lab.dtype.kind not in "iu":
+        raise ValueError(f"labels must be integer of shape ({len(cloud)},), got {lab.dtype} {lab.shape}")
+    lab = lab.astype(np.int64)
+    finite = np.all(np.isfinite(cloud.points), axis=1)
+    lab = np.where(finite, lab, -1)
+    ids = np.unique(lab[lab >= 0])
+    if ids.size == 0:
+        return ids, np.zeros((0, N_BINS), np.float32), np.zeros(0, np.int64), np.zeros((0, 3))
+    dense = np.full(int(ids.max()) + 1, -1, np.int64)
+    dense[ids] = np.arange(ids.size)
+    on = lab >= 0
+    idx = dense[lab[on]]
+    sizes = np.bincount(idx, minlength=ids.size).astype(np.int64)
+    cen = np.stack([np.bincount(idx, cloud.points[on, i], ids.size) for i in range(3)], axis=1)
+    cen /= sizes[:, None]
+    pts, seg = _segment_voxels(cloud.points, np.where(on, dense[np.maximum(lab, 0)], -1), cfg.descriptor_leaf)
+    nrm = _segment_normals(pts, seg, cfg.normal_k)
+    desc, got = compute_vfh_batch(pts, nrm, seg, np.zeros(3), size_component=bool(cfg.size_component))
+    out = np.zeros((ids.size, N_BINS), np.float32)
+    out[got] = desc
+    return ids, out, sizes, cen
+
+
+def process_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, segmenter: Segmenter,
+                  config: PipelineConfig | None = None, pose: np.ndarray | None = None) -> FrameSegments:
+    """Frame -> camera-frame cloud -> segments (small ones dropped) -> one VFH per segment."""
+    cfg = config or PipelineConfig()
+    T = None
+    if pose is not None:
+        T = np.asarray(pose, dtype=np.float64)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ValueError(f"pose must be a finite 4x4 matrix, got shape {T.shape}")
+    cloud = frame_to_cloud(rgb, depth, K, cfg)
+    labels = segment_cloud(cloud, segmenter, cfg.min_segment_points)
+    ids, desc, sizes, cen = describe_segments(cloud, labels, cfg)
+    return FrameSegments(cloud, labels, ids, desc, sizes, cen, T)
+
+
+def match_segments(query: FrameSegments | np.ndarray, stored: FrameSegments | tuple[np.ndarray, np.ndarray],
+                   config: PipelineConfig | None = None, index: VFHIndex | None = None) -> MatchResult:
+    """k nearest stored segments of each query segment; best accepted within ``threshold`` (and mutual).
+
+    ``query`` is a frame or a (Q, 308) descriptor array; ``stored`` a frame or ``(descriptors (M, 308),
+    ids (M,))``. ``index``, if given, must be ``VFHIndex(descriptors, ids)`` of the same stored rows (to
+    reuse it). Mutual: the query must also be the nearest query of its best stored descriptor.
+    """
+    cfg = config or PipelineConfig()
+    q = np.asarray(query.descriptors if isinstance(query, FrameSegments) else query)
+    if isinstance(stored, FrameSegments):
+        s_desc, s_ids = stored.descriptors, stored.segment_ids
+    elif isinstance(stored, tuple) and len(stored) == 2:
+        s_desc, s_ids = np.asarray(stored[0]), np.asarray(stored[1])
+    else:
+        raise ValueError(f"stored must be a FrameSegments or (descriptors, ids), got {type(stored).__name__}")
+    if index is None:
+        index = VFHIndex(s_desc, s_ids)
+    elif len(index) != len(s_ids):
+        raise ValueError(f"index holds {len(index)} descriptors but stored has {len(s_ids)}")
+    k = int(cfg.k)
+    if q.ndim != 2 or q.shape[1] != index.dim:
+        raise ValueError(f"query descriptors must have shape (Q, {index.dim}), got {q.shape}")
+    if q.shape[0] == 0:
+        return MatchResult(np.zeros((0, k), np.int64), np.zeros((0, k)), np.zeros(0, np.int64))
+    rows, dist = index.query_rows(q, k=k)
+    neigh = np.where(rows >= 0, index.ids[np.maximum(rows, 0)], -1)
+    ok = (rows[:, 0] >= 0) & (dist[:, 0] <= cfg.threshold)
+    if cfg.mutual and ok.any():
+        back_rows, _ = VFHIndex(q, np.arange(q.shape[0])).query_rows(s_desc, k=1)
+        ok &= back_rows[np.maximum(rows[:, 0], 0), 0] == np.arange(q.shape[0])
+    best = np.where(ok, neigh[:, 0], -1)
+    return MatchResult(neigh.astype(np.int64), dist.astype(np.float64), best.astype(np.int64))
+
+
+def label_image(frame: FrameSegments, shape: tuple[int, int]) -> np.ndarray:
+    """The segment labels as an int32 (H, W) image (-1 where no point or no segment)."""
+    h, w = (int(shape[0]), int(shape[1]))
+    img = np.full((h, w), -1, np.int32)
+    pix = frame.cloud.pixels
+    ok = (pix[:, 0] >= 0) & (pix[:, 0] < w) & (pix[:, 1] >= 0) & (pix[:, 1] < h)
+    img[pix[ok, 1], pix[ok, 0]] = frame.labels[ok]
+    return img

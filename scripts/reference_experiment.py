@@ -1,0 +1,306 @@
+"""The thesis's reference experiment (Table A1): re-identify shelf segments after the robot moved forward.
+
+Two D435 frames are taken from ``LTWarehouse-v0``: the top camera (1.10 m, 20 deg down) looking at a rack
+across the aisle - the thesis-like shelf view: boxes on three levels, uprights and boards - then the
+same after the robot drove ``--step`` metres forward (towards the rack). Each frame is segmented, one VFH
+is computed per segment and the query segments (second frame) are matched against the stored ones
+(first frame) with :class:`perception.matching.VFHIndex` (k nearest, chi-square threshold). Ground truth
+(the env's per-pixel object ids; a segment's instance = the majority id of its points) is used only for
+scoring: the Table A1-like table, re-identification precision / recall, and segmentation scores.
+
+Parameter sets (``--presets``): ``thesis`` = SupervoxelSegmenter defaults (the thesis's Table 4.4, tuned
+on a world whose depth was scaled by 1/30, so its 0.75 m seeds merge boxes into shelves here) with plain
+best-match thresholding; ``tuned`` = the parameters chosen for this world (``TUNED_*`` below, chosen on
+these frames and stated in the report).
+
+Usage::
+
+    python scripts/reference_experiment.py                       # env, noise on, both presets
+    python scripts/reference_experiment.py --depth-noise both    # noise on and off
+    python scripts/reference_experiment.py --synthetic           # synthetic shelf clouds, no env
+
+Outputs in ``--out`` (default ``out/reference``): per run ``<preset>_<noise>/`` with segment overlays,
+best matches side by side, a VFH plot of a matched pair and a histogram of best distances; plus
+``summary.json`` (written atomically).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from perception.evaluation import hausdorff_score, reid_precision_recall, segmentation_metrics  # noqa: E402
+from perception.pipeline import FrameSegments, PipelineConfig, label_image, match_segments, process_frame  # noqa: E402
+from perception.plots import plot_distance_histogram, plot_matches, plot_segments, plot_vfh  # noqa: E402
+from perception.segmentation import SupervoxelSegmenter  # noqa: E402
+
+__all__ = ["Frame", "PRESETS", "render_env_frames", "synthetic_frames", "run_preset", "main"]
+
+# Chosen for this world (metric depth): seeds small enough for single boxes, otherwise the thesis's values.
+TUNED_SEGMENTER = {"seed_resolution": 0.25}
+TUNED_PIPELINE = {"min_segment_points": 300, "max_depth": 4.0, "mutual": True}
+THESIS_PIPELINE = {"min_segment_points": 50, "max_depth": 10.0, "mutual": False}
+PRESETS: dict[str, tuple[dict, dict]] = {
+    "thesis": ({}, THESIS_PIPELINE),
+    "tuned": (TUNED_SEGMENTER, TUNED_PIPELINE),
+}
+START_POSE = (-8.0, -3.2, 90.0)  # x, y (m), yaw (deg): in the aisle, facing rack row D at y = 0
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One RGB-D frame with its ground-truth instance image (evaluation only)."""
+
+    rgb: np.ndarray  # (H, W, 3) uint8
+    depth: np.ndarray  # (H, W) float32 m, 0 = invalid
+    K: np.ndarray  # (3, 3)
+    instances: np.ndarray  # (H, W) int32 object id per pixel, -1 none
+    pose: np.ndarray | None = None  # 4x4 camera (optical) -> world
+
+
+def _pose_matrix(xyz: list[float], quat: list[float]) -> np.ndarray:
+    x, y, z, w = quat
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, xyz
+    return T
+
+
+def render_env_frames(step: float, depth_noise: bool, width: int = 640, height: int = 480,
+                      camera: str = "top", start: tuple[float, float, float] = START_POSE,
+                      seed: int = 0) -> tuple[Frame, Frame]:
+    """Render the stored frame at ``start`` and the query frame ``step`` m further along the heading."""
+    import gymnasium as gym
+
+    import lt_env  # noqa: F401  (registers the env)
+
+    env = gym.make("LTWarehouse-v0", width=width, height=height, cameras=[camera], depth_noise=depth_noise)
+    try:
+        frames = []
+        x, y, yaw_deg = start
+        yaw = np.deg2rad(yaw_deg)
+        for d in (0.0, step):
+            pose = (x + d * np.cos(yaw), y + d * np.sin(yaw), yaw)
+            obs, _ = env.reset(seed=seed, options={"robot_pose": pose})
+            gt = env.unwrapped.ground_truth()
+            info = env.unwrapped.camera_info(camera)
+            rp = gt["robot"]["pose"]
+            T = _pose_matrix(rp[:3], rp[3:]) @ info["T_base_optical"]
+            frames.append(Frame(obs[f"rgb_{camera}"], obs[f"depth_{camera}"], np.asarray(info["K"]),
+                                np.asarray(gt["masks"][camera], np.int32), T))
+        return frames[0], frames[1]
+    finally:
+        env.close()
+
+
+def synthetic_frames(step: float, seed: int = 0, stride: int = 1) -> tuple[Frame, Frame]:
+    """The same experiment on ``perception.segmentation.synthetic.shelf_scene`` (no env).
+
+    Both frames share the box layout (same seed); the camera is ``step`` m nearer in the second.
+    ``stride`` > 1 keeps every stride-th pixel (a low-resolution frame, intrinsics scaled).
+    """
+    from perception.segmentation.synthetic import D435_K, shelf_scene
+
+    frames = []
+    for d in (2.2, 2.2 - step):
+        pts, cols, lab = shelf_scene(np.random.default_rng(seed), distance=d)
+        depth = np.nan_to_num(pts[:, 2].reshape(480, 640), nan=0.0).astype(np.float32)
+        rgb = cols.reshape(480, 640, 3)
+        inst = lab.reshape(480, 640).astype(np.int32)
+        K = D435_K.copy()
+        if stride > 1:
+            depth, rgb, inst = depth[::stride, ::stride], rgb[::stride, ::stride], inst[::stride, ::stride]
+            K[:2] /= stride  # kept pixel u = stride * u': fx, cx scale by 1 / stride
+        frames.append(Frame(np.ascontiguousarray(rgb), np.ascontiguousarray(depth), K, inst))
+    return frames[0], frames[1]
+
+
+def segment_instances(frame: Frame, seg: FrameSegments) -> tuple[np.ndarray, np.ndarray]:
+    """Ground truth per point (from the pixel) and per segment (majority id of its points, -1 if none)."""
+    pix = seg.cloud.pixels
+    point_gt = frame.instances[pix[:, 1], pix[:, 0]].astype(np.int64)
+    out = np.full(len(seg), -1, np.int64)
+    for i, s in enumerate(seg.segment_ids):
+        v = point_gt[(seg.labels == s) & (point_gt >= 0)]
+        if v.size:
+            ids, cnt = np.unique(v, return_counts=True)
+            out[i] = ids[np.argmax(cnt)]
+    return point_gt, out
+
+
+def _seg_scores(seg: FrameSegments, point_gt: np.ndarray, every: int) -> dict:
+    """Segmentation scores of one frame; the Hausdorff score on every ``every``-th point (it is O(n^2))."""
+    m = segmentation_metrics(point_gt, seg.labels)
+    sub = slice(None, None, every)
+    h = hausdorff_score(seg.cloud.points[sub], point_gt[sub], seg.labels[sub])
+    n_lab = int(np.count_nonzero(point_gt[sub] >= 0))
+    return {"precision": m.precision, "recall": m.recall, "fscore": m.fscore, "wov": m.wov, "voi": m.voi,
+            "hausdorff_score": h.score, "hausdorff_score_share": h.score / n_lab if n_lab else 0.0,
+            "hausdorff_subsample": every, "n_segments": len(seg), "n_gt_instances": int(np.unique(
+                point_gt[point_gt >= 0]).size)}
+
+
+def run_preset(stored: Frame, query: Frame, segmenter_params: dict, pipeline: PipelineConfig,
+               out_dir: Path | None = None, hausdorff_every: int = 8, verbose: bool = True) -> dict:
+    """Segment, describe and match both frames; score against ground truth; save pictures if ``out_dir``."""
+    segmenter = SupervoxelSegmenter(**segmenter_params)
+    t0 = time.perf_counter()
+    s_seg = process_frame(stored.rgb, stored.depth, stored.K, segmenter, pipeline, stored.pose)
+    t1 = time.perf_counter()
+    q_seg = process_frame(query.rgb, query.depth, query.K, segmenter, pipeline, query.pose)
+    t2 = time.perf_counter()
+    res = match_segments(q_seg, s_seg, pipeline)
+    t3 = time.perf_counter()
+    s_pgt, s_gt = segment_instances(stored, s_seg)
+    q_pgt, q_gt = segment_instances(query, q_seg)
+    reid = reid_precision_recall(res.best, q_gt, s_gt)
+    rows = []
+    for i, qid in enumerate(q_seg.segment_ids):
+        nb = [int(x) for x in res.neighbours[i] if x >= 0]
+        rows.append({"query": int(qid), "query_gt": int(q_gt[i]), "size": int(q_seg.sizes[i]),
+                     "neighbours": nb, "distances": [float(d) for d in res.distances[i, :len(nb)]],
+                     "neighbour_gt": [int(s_gt[x]) for x in nb], "match": int(res.best[i]),
+                     "correct_nn": bool(nb and q_gt[i] >= 0 and s_gt[nb[0]] == q_gt[i]),
+                     "correct": bool(res.best[i] >= 0 and q_gt[i] >= 0 and s_gt[res.best[i]] == q_gt[i]),
+                     "reidentifiable": bool(q_gt[i] >= 0 and q_gt[i] in set(s_gt[s_gt >= 0].tolist()))})
+    summary = {
+        "segmenter": segmenter_params, "pipeline": asdict(pipeline),
+        "stored": _seg_scores(s_seg, s_pgt, hausdorff_every),
+        "query": _seg_scores(q_seg, q_pgt, hausdorff_every),
+        "reid": asdict(reid),
+        "seconds": {"stored_frame": t1 - t0, "query_frame": t2 - t1, "matching": t3 - t2},
+        "table": rows,
+    }
+    if verbose:
+        print_table(summary)
+    if out_dir is not None:
+        _pictures(out_dir, stored, query, s_seg, q_seg, rows, pipeline.threshold)
+    return summary
+
+
+def print_table(summary: dict) -> None:
+    """Print the Table A1-like table, re-identification and segmentation scores."""
+    print(f"{'query':>5} {'gt':>5} {'pts':>6} | best-k stored ids (chi-square) | match ok")
+    for r in summary["table"]:
+        nb = " ".join(f"{s}({d:.0f})" for s, d in zip(r["neighbours"], r["distances"], strict=True))
+        mark = "yes" if r["correct"] else ("no" if r["match"] >= 0 else "-")
+        print(f"{r['query']:>5} {r['query_gt']:>5} {r['size']:>6} | {nb:<48} | {r['match']:>4} {mark}")
+    re = summary["reid"]
+    print(f"re-identification: precision {re['precision']:.3f} ({re['correct']}/{re['matches_made']}), "
+          f"recall {re['recall']:.3f} ({re['correct']}/{re['reidentifiable']})")
+    for name in ("stored", "query"):
+        s = summary[name]
+        print(f"{name:>6}: {s['n_segments']} segments / {s['n_gt_instances']} instances; P {s['precision']:.3f} "
+              f"R {s['recall']:.3f} F {s['fscore']:.3f} WOv {s['wov']:.3f} VI {s['voi']:.3f}; Hausdorff score "
+              f"{s['hausdorff_score']} ({s['hausdorff_score_share']:.3f} of labelled, every "
+              f"{s['hausdorff_subsample']}th point)")
+
+
+def _pictures(out_dir: Path, stored: Frame, query: Frame, s_seg: FrameSegments, q_seg: FrameSegments,
+              rows: list[dict], threshold: float) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    shape = stored.rgb.shape[:2]
+    s_img, q_img = label_image(s_seg, shape), label_image(q_seg, shape)
+    plot_segments(stored.rgb, s_img, out_dir / "segments_stored.png", "stored frame: segments")
+    plot_segments(query.rgb, q_img, out_dir / "segments_query.png", "query frame (moved forward): segments")
+    pairs = [(r["match"], r["query"], r["distances"][0], r["correct"]) for r in rows if r["match"] >= 0]
+    plot_matches(stored.rgb, s_img, query.rgb, q_img, pairs, out_dir / "matches.png")
+    best = np.array([r["distances"][0] if r["distances"] else np.inf for r in rows])
+    ok = np.array([r["correct_nn"] for r in rows], bool)
+    plot_distance_histogram(best[ok], best[~ok], out_dir / "best_distances.png", threshold)
+    good = [r for r in rows if r["correct"]] or [r for r in rows if r["neighbours"]]
+    if good:
+        r = min(good, key=lambda t: t["distances"][0])
+        s_id = r["neighbours"][0]
+        plot_vfh(q_seg.descriptors[r["query"]], out_dir / "vfh_query.png",
+                 f"VFH of query segment {r['query']} (distance {r['distances'][0]:.1f} to stored {s_id})")
+        plot_vfh(s_seg.descriptors[s_id], out_dir / "vfh_stored.png", f"VFH of stored segment {s_id}")
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Write ``data`` as JSON atomically (temporary file in the same folder, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".json", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=1)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _parse(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--synthetic", action="store_true", help="synthetic shelf clouds instead of the env")
+    ap.add_argument("--depth-noise", choices=("on", "off", "both"), default="on",
+                    help="D435 depth noise of the env (default on, the faithful setting)")
+    ap.add_argument("--no-depth-noise", dest="depth_noise", action="store_const", const="off")
+    ap.add_argument("--presets", default="thesis,tuned", help="comma-separated: " + ", ".join(PRESETS))
+    ap.add_argument("--step", type=float, default=0.6, help="m the robot moves forward between frames")
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--stride", type=int, default=1, help="synthetic mode: keep every n-th pixel")
+    ap.add_argument("--camera", default="top")
+    ap.add_argument("--k", type=int, default=6)
+    ap.add_argument("--threshold", type=float, default=100.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--hausdorff-every", type=int, default=8, help="subsample of the Hausdorff score")
+    ap.add_argument("--out", type=Path, default=Path("out/reference"))
+    ap.add_argument("--no-pictures", action="store_true")
+    args = ap.parse_args(argv)
+    unknown = [p for p in args.presets.split(",") if p not in PRESETS]
+    if unknown:
+        ap.error(f"--presets: unknown {unknown}, known {list(PRESETS)}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Run the experiment for each preset and noise setting; print, save pictures and summary.json."""
+    args = _parse(argv)
+    noises = [True, False] if args.depth_noise == "both" else [args.depth_noise == "on"]
+    if args.synthetic:
+        noises = [True]  # the synthetic scene has its own fixed noise
+    runs = {}
+    for noise in noises:
+        if args.synthetic:
+            stored, query = synthetic_frames(args.step, args.seed, args.stride)
+        else:
+            stored, query = render_env_frames(args.step, noise, args.width, args.height, args.camera,
+                                              seed=args.seed)
+        for name in args.presets.split(","):
+            seg_params, pipe = PRESETS[name]
+            cfg = PipelineConfig(**{**pipe, "k": args.k, "threshold": args.threshold})
+            tag = f"{name}_{'synthetic' if args.synthetic else ('noise' if noise else 'clean')}"
+            print(f"\n=== {tag}: segmenter {seg_params or 'thesis defaults'}, pipeline {pipe} ===")
+            out_dir = None if args.no_pictures else args.out / tag
+            runs[tag] = run_preset(stored, query, seg_params, cfg, out_dir, args.hausdorff_every)
+    print("\nsummary (re-identification):")
+    for tag, s in runs.items():
+        r = s["reid"]
+        print(f"  {tag:<20} precision {r['precision']:.3f} ({r['correct']}/{r['matches_made']})  "
+              f"recall {r['recall']:.3f} ({r['correct']}/{r['reidentifiable']})  segments "
+              f"{s['stored']['n_segments']}/{s['query']['n_segments']}")
+    summary = {"command": " ".join(sys.argv), "synthetic": args.synthetic, "step_m": args.step,
+               "camera": args.camera, "start_pose": START_POSE, "size": [args.width, args.height], "runs": runs}
+    write_json(args.out / "summary.json", summary)
+    print(f"wrote {args.out / 'summary.json'}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()
