@@ -1,8 +1,10 @@
-"""The main job: a seeded demo episode in the default warehouse, writing pictures and a summary.
+"""The main job: a seeded long-term demo in the default warehouse, writing pictures and a summary.
 
-``lt-demo --seed 0 --out out/demo`` drives the patrol policy on its own odometry, saves camera
-pictures (RGB, depth, instance masks), a third-person view and a top-down map with the true and the
-odometry path, and writes ``summary.json``.
+``lt-demo --seed 0 --out out/demo`` drives the patrol policy on its own odometry through session 0,
+saves camera pictures (RGB, depth, instance masks), a third-person view and a top-down map with the
+true and the odometry path; then it visits sessions 1 and 2 and pictures the same shelves in each
+(``sessions.png``: full -> boxes missing -> empty, thesis Fig. 4.10) and maps what changed
+(``changes_map.png``); ``summary.json`` sums it all up.
 """
 
 from __future__ import annotations
@@ -19,13 +21,8 @@ from tqdm import tqdm
 __all__ = ["main", "run_demo"]
 
 
-def _patrol_waypoints(scenario) -> np.ndarray:
-    patrol = getattr(scenario, "patrol", None)
-    if patrol:
-        return np.asarray(patrol, dtype=np.float64)
-    x, y, yaw = scenario.spawn
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[x + 6.0 * c, y + 6.0 * s], [x, y]])
+# Where the robot stands for the session pictures: in the spawn aisle, looking along rows C | D.
+SHELF_POSE = (-12.0, -2.0, 0.35)
 
 
 def _odom_in_map(odom_xy: np.ndarray, start) -> np.ndarray:
@@ -45,16 +42,18 @@ def run_demo(
     import lt_env  # noqa: F401  (registers the env)
     from lt_env.atomic import save_figure, save_png, write_json
     from lt_env.policies import WaypointPatrol
-    from lt_env.visualize import depth_image, mask_image, top_down_map
+    from lt_env.visualize import CHANGE_COLORS, depth_image, mask_image, top_down_map
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = gym.make("LTWarehouse-v0", render_mode="rgb_array", max_episode_steps=steps + 1, **env_kwargs)
     base = env.unwrapped
     try:
+        shelves = {0: _shelf_picture(env, seed)}
         obs, info = env.reset(seed=seed)
         start = tuple(base.scenario.spawn)
-        policy = WaypointPatrol(_patrol_waypoints(base.scenario), start)
+        policy = WaypointPatrol.from_scenario(base.scenario)
+        episode_changes = []
         max_depth = base.config.camera.max_depth
         snap_at = set(np.linspace(0, steps - 1, snapshots).astype(int).tolist())
         gt_path, odom_path, collisions, reward = [], [], 0, 0.0
@@ -76,6 +75,7 @@ def run_demo(
             obs, r, terminated, truncated, info = env.step(policy.act(obs["odom"]))
             reward += r
             collisions += int(info["collision"])
+            episode_changes += info["changes"]
             if terminated or truncated:
                 break
         wall = time.perf_counter() - t0
@@ -90,6 +90,11 @@ def run_demo(
             title=f"{base.scenario.name}, seed {seed}: robot path ({len(gt_xy) - 1} steps)",
         )
         save_figure(out / "map.png", fig)
+        for k in (1, 2):
+            shelves[k] = _shelf_picture(env, None)
+        _save_sessions(out / "sessions.png", shelves)
+        changes = base.ground_truth()["changes"]
+        save_figure(out / "changes_map.png", _changes_map(base, changes, top_down_map, CHANGE_COLORS, gt_xy))
         dist = float(np.sum(np.linalg.norm(np.diff(gt_xy, axis=0), axis=1)))
         drift = float(np.linalg.norm(gt_xy[-1] - odom_xy[-1]))
         summary = {
@@ -108,6 +113,12 @@ def run_demo(
             "reward": reward,
             "objects": len(info["ground_truth"]["objects"]),
             "waypoint_laps": policy.laps,
+            "changes_during_episode": len(episode_changes),
+            "sessions": {
+                str(k): {"lighting": v["lighting"], "boxes_present": v["boxes"], "start_changes": v["kinds"]}
+                for k, v in shelves.items()
+            },
+            "changes_total": len(changes),
             "outputs": sorted(p.name for p in out.iterdir() if p.suffix in (".png", ".json"))
             + ["summary.json"],
         }
@@ -115,6 +126,62 @@ def run_demo(
         return summary
     finally:
         env.close()
+
+
+def _shelf_picture(env, seed: int | None) -> dict:
+    """Reset into the next session (a new run at session 0 when ``seed`` is given) facing the shelves."""
+    obs, info = env.reset(seed=seed, options={"robot_pose": SHELF_POSE})
+    base = env.unwrapped
+    kinds: dict[str, int] = {}
+    for c in info["changes"]:
+        kinds[c["kind"]] = kinds.get(c["kind"], 0) + 1
+    boxes = sum(o["present"] for o in base.ground_truth()["objects"] if o["category"] == "box")
+    images = [obs[f"rgb_{n}"] for n in base.cameras]
+    return {"session": info["session"], "lighting": info["lighting"], "kinds": kinds, "boxes": boxes,
+            "images": images}
+
+
+def _save_sessions(path: Path, shelves: dict) -> None:
+    """One row per session: the cameras' pictures of the same shelves, titled with what changed."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from lt_env.atomic import save_figure
+
+    n_cam = max(len(v["images"]) for v in shelves.values())
+    fig, axes = plt.subplots(len(shelves), max(n_cam, 1), figsize=(5.2 * max(n_cam, 1), 4.1 * len(shelves)),
+                             squeeze=False, dpi=100)
+    for row, (k, v) in enumerate(sorted(shelves.items())):
+        for col in range(axes.shape[1]):
+            ax = axes[row, col]
+            ax.axis("off")
+            if col < len(v["images"]):
+                ax.imshow(v["images"][col])
+        kinds = ", ".join(f"{n} {c}" for n, c in sorted(v["kinds"].items())) or "no change"
+        axes[row, 0].set_title(f"session {k}: {v['boxes']} boxes on the shelves ({kinds})", loc="left", fontsize=10)
+    fig.tight_layout()
+    save_figure(path, fig)
+
+
+def _changes_map(base, changes: list[dict], top_down_map, colors: dict, path_xy: np.ndarray):
+    """Top-down map of the current session marking every change of the run (dashed, by kind)."""
+    ghosts = []
+    for c in changes:
+        pose = c["pose_after"] if c["pose_after"] is not None else c["pose_before"]
+        if pose is None:
+            continue
+        ghosts.append({"polygon": base.world.footprint_at(c["id"], pose), "color": colors[c["kind"]],
+                       "label": c["kind"]})
+    s = base.ground_truth()["session"]
+    return top_down_map(
+        base.world.footprints(),
+        base.scenario.bounds,
+        {"session 0 path": path_xy},
+        title=f"{base.scenario.name}: session {s}, {len(changes)} changes since session 0 (dashed, by kind)",
+        ghosts=ghosts,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -137,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
         f"({summary['odometry_drift_percent']:.2f} %), collision steps {summary['collision_steps']}, "
         f"objects {summary['objects']}"
     )
+    boxes = " -> ".join(str(v["boxes_present"]) for _, v in sorted(summary["sessions"].items()))
+    print(f"  boxes on the shelves in sessions 0, 1, 2: {boxes}; {summary['changes_total']} changes logged")
     print(f"  pictures and summary.json in {Path(args.out).resolve()}")
     return 0
 

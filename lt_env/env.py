@@ -28,7 +28,7 @@ from lt_env.scenario import load_scenario
 from lt_env.sensors.culling import FrustumCuller
 from lt_env.sensors.renderer import select_renderer
 from lt_env.sensors.rgbd_camera import RGBDCamera
-from lt_env.sessions import SessionManager
+from lt_env.sessions import SessionManager, check_session
 from lt_env.task import ExplorationTask
 from lt_env.views import render_view
 from lt_env.world.builder import World
@@ -113,6 +113,11 @@ class LTWarehouseEnv(gym.Env):
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start a session: ``seed`` starts a new run at session 0, no seed the run's next session.
+
+        Options: ``session`` (jump to that session of the run), ``robot_pose`` ((x, y, yaw) instead of
+        the spawn pose). ``info["changes"]`` lists the changes the session started with.
+        """
         super().reset(seed=seed)
         known = ["robot_pose", "session"]
         unknown = set(options or {}) - set(known)
@@ -121,17 +126,18 @@ class LTWarehouseEnv(gym.Env):
         self._require_open()
         new_run = seed is not None or self.sessions.run_seed is None
         session = (options or {}).get("session", 0 if new_run else self._session + 1)
+        check_session(session)  # before anything changes
         if new_run:
             self.sessions.start_run(seed if seed is not None else int(self.np_random.integers(0, 2**62)))
         self._step_changes = self.sessions.start_session(session, self._time)
         self._session = self.sessions.session
-        children = self.sessions.session_seed(self._session).spawn(3 + len(self.cameras))
+        children = self.sessions.session_seed(self._session).spawn(2 + len(self.cameras))
         self._rngs = {
             "odometry": np.random.default_rng(children[0]),
             "task": np.random.default_rng(children[1]),
         }
         for i, name in enumerate(self.cameras):
-            self._rngs[f"noise_{name}"] = np.random.default_rng(children[3 + i])
+            self._rngs[f"noise_{name}"] = np.random.default_rng(children[2 + i])
 
         x, y, yaw = (options or {}).get("robot_pose", self.scenario.spawn)
         self.robot.reset(float(x), float(y), float(yaw))

@@ -276,5 +276,8 @@ def add_rgb_noise(rgb: np.ndarray, std: float, rng: np.random.Generator) -> np.n
         raise ValueError(f"add_rgb_noise: rng must be a numpy Generator, got {type(rng).__name__}")
     if std == 0:
         return rgb.copy()
-    noisy = rgb.astype(np.float32) + rng.normal(0.0, std, size=rgb.shape).astype(np.float32)
-    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    noisy = rng.standard_normal(size=rgb.shape, dtype=np.float32)  # float32 draws: ~2x faster per frame
+    noisy *= np.float32(std)
+    noisy += rgb
+    np.rint(noisy, out=noisy)
+    return np.clip(noisy, 0, 255, out=noisy).astype(np.uint8)

@@ -36,6 +36,7 @@ _KIND = {"remove": "missing", "appear": "new", "move": "moved", "swap": "moved",
 _SELECT_KEYS = ("ids", "tags", "category", "cls", "rack", "level", "area", "variant")
 _TARGET_KEYS = ("ids", "tags", "category", "select")
 _POSE_TOL = 1e-9
+_CHECKPOINT = 16  # sessions between the Timeline's stored states
 
 
 class DeclError(ValueError):
@@ -729,7 +730,11 @@ class Timeline:
         if len(self.slots) != len(slots):
             raise ValueError("slots: slot ids must be unique")
         self.schedule, self.seed = schedule, int(seed)
-        self._before = [initial_state(records, schedule)]  # state before session k's changes
+        # States before a session's changes are kept only every _CHECKPOINT sessions (and at the head),
+        # so a long run's memory grows by its changes alone; other states are replayed from a checkpoint.
+        first = initial_state(records, schedule)
+        self._checkpoints: dict[int, dict[int, ObjectState]] = {0: first}
+        self._head = {i: s.copy() for i, s in first.items()}  # state before session len(self._changes)
         self._changes: list[list[Change]] = []
 
     def _walk(self, session: int) -> None:
@@ -737,13 +742,25 @@ class Timeline:
             raise ValueError(f"session must be a non-negative integer, got {session!r}")
         while len(self._changes) <= session:
             k = len(self._changes)
-            state = {i: s.copy() for i, s in self._before[k].items()}
+            state = self._head
             plan = _Planner(self, k, state)
             fired = [e for e in self.schedule.entries if e.trigger.fires(k)]
             for e in sorted(fired, key=lambda e: (e.trigger.time, e.index)):
                 plan.run(e, np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(k, e.index))))
             self._changes.append(plan.changes)
-            self._before.append(state)
+            self._head = state
+            if (k + 1) % _CHECKPOINT == 0:
+                self._checkpoints[k + 1] = {i: s.copy() for i, s in state.items()}
+
+    def _before(self, session: int) -> dict[int, ObjectState]:
+        """A fresh copy of the state before ``session``'s changes (replayed from the nearest checkpoint)."""
+        self._walk(session)
+        base = session - session % _CHECKPOINT
+        state = {i: s.copy() for i, s in self._checkpoints[base].items()}
+        for j in range(base, session):
+            for c in self._changes[j]:
+                apply(c, state)
+        return state
 
     def changes(self, session: int) -> list[Change]:
         """All changes of ``session`` in application order (time 0 first, then by time)."""
@@ -753,7 +770,7 @@ class Timeline:
     def state_at(self, session: int, time: float = 0.0) -> dict[int, ObjectState]:
         """State at ``time`` s into ``session``: earlier sessions, start changes, timed changes up to it."""
         self._walk(session)
-        state = {i: s.copy() for i, s in self._before[session].items()}
+        state = self._before(session)
         for c in self._changes[session]:
             if c.time <= time:
                 apply(c, state)

@@ -37,6 +37,7 @@ __all__ = [
     "SESSION_TAG",
     "SessionManager",
     "check_schedule",
+    "check_session",
     "layout_rng",
     "records_for",
     "vocabulary",
@@ -45,6 +46,7 @@ __all__ = [
 LAYOUT_TAG = 0x1A70  # spawn-key tag of a run's base-layout stream
 SESSION_TAG = 0x5E55  # spawn-key tag of a session's sensor / odometry / task streams
 _SPARE_TAG = "spare"  # boxes without a place in the base layout: hidden until a change uses them
+_TIME_TOL = 1e-9  # s, the summed step times may fall short of a change's time by rounding
 _VIEW_MARGIN = 0.05  # m, a target point this much behind the rendered surface counts as hidden
 
 
@@ -127,6 +129,13 @@ def check_schedule(scenario: Scenario, spec: WorldSpec | None = None) -> Schedul
         raise ScenarioError(scenario.path, f"schedule.{e.key}" if e.key else "schedule", e.value, e.problem) from e
 
 
+def check_session(session: Any) -> int:
+    """``session`` as an int; a bool, a non-integer or a negative value raises ``ValueError``."""
+    if isinstance(session, bool) or not isinstance(session, (int, np.integer)) or session < 0:
+        raise ValueError(f"reset options: 'session' must be a non-negative integer, got {session!r}")
+    return int(session)
+
+
 def _change_dict(c: Change, time: float) -> dict:
     d = c.as_dict()
     d["time"] = float(time)
@@ -155,10 +164,11 @@ class SessionManager:
         self.base_layout: Layout | None = None
         self._queue = None
         self._next_due = math.inf
-        self._log: dict[int, list[dict]] = {}
+        self._log: dict[int, list[tuple[Change, float]]] = {}  # session -> (change, applied time): compact
         self._actor_states: list = []
         self._light: dict | None = None
         self._light_obj = None
+        self._light_name: str | None = None
         self._conditions: dict[str, SensorCondition] = {}
         self._drift: dict[str, np.ndarray | None] = {}
         self._rgb_rngs: dict[str, np.random.Generator] = {}
@@ -191,21 +201,19 @@ class SessionManager:
         logged with that time (they happened while the robot was away).
         """
         self._require_run()
-        if isinstance(session, bool) or not isinstance(session, (int, np.integer)) or session < 0:
-            raise ValueError(f"reset options: 'session' must be a non-negative integer, got {session!r}")
-        session = int(session)
+        session = check_session(session)
         tl = self.timeline
         if self._queue is not None and session == self.session + 1:
-            self._log.setdefault(self.session, []).extend(_change_dict(c, end_time) for c in self._queue.flush())
+            self._log.setdefault(self.session, []).extend((c, float(end_time)) for c in self._queue.flush())
         state = tl.state_at(session)
         self.world.apply_states({i: (s.present, s.pose, s.slot) for i, s in state.items()})
         for j in range(session):
             if j not in self._log:
-                self._log[j] = [_change_dict(c, c.time) for c in tl.changes(j)]
+                self._log[j] = [(c, c.time) for c in tl.changes(j)]
         for j in [j for j in self._log if j >= session]:
             del self._log[j]
-        start = [_change_dict(c, 0.0) for c in tl.changes(session) if c.time <= 0.0]
-        self._log[session] = list(start)
+        start = [c for c in tl.changes(session) if c.time <= 0.0]
+        self._log[session] = [(c, 0.0) for c in start]
         self._queue = tl.queue(session)
         self._next_due = self._queue.next_time()
         self.session = session
@@ -215,10 +223,11 @@ class SessionManager:
             self._actor_states.append(st)
             self.world.set_planar(oid, st.x, st.y, st.yaw)
         self._set_conditions(session, 0.0)
-        return start
+        return [_change_dict(c, 0.0) for c in start]
 
     def _set_conditions(self, session: int, time: float) -> None:
         light = self.lighting.at(session, time) if self.lighting is not None else None
+        self._light_name = self.lighting.preset_at(session, time) if self.lighting is not None else None
         self._light_obj = light
         self._light = light.as_render_kwargs() if light is not None else None
         rgb_seeds = self.session_seed(session, 1).spawn(len(self.cameras))
@@ -261,23 +270,24 @@ class SessionManager:
     def update(self, time: float, masks: dict[str, np.ndarray]) -> list[dict]:
         """Apply the due timed changes that no camera sees (on ``masks`` and at the target pose)."""
         if self.lighting is not None and self.lighting.times:
-            light = self.lighting.at(self.session, time)
-            if light is not self._light_obj:
-                self._light_obj, self._light = light, light.as_render_kwargs()
-        if time < self._next_due:
+            name = self.lighting.preset_at(self.session, time + _TIME_TOL)
+            if name != self._light_name:
+                light = self.lighting.at(self.session, time + _TIME_TOL)
+                self._light_name, self._light_obj, self._light = name, light, light.as_render_kwargs()
+        due = time + _TIME_TOL
+        if due < self._next_due:
             return []
         self._seen = None
         self._masks = masks
-        released = self._queue.release(time, blocked=self._in_view)
+        released = self._queue.release(due, blocked=self._in_view)
         self._next_due = self._queue.next_time()
         if not released:
             return []
         self.world.apply_states(
             {c.id: (c.pose_after is not None, c.pose_after, c.slot_after) for c in released}
         )
-        out = [_change_dict(c, time) for c in released]
-        self._log.setdefault(self.session, []).extend(out)
-        return out
+        self._log.setdefault(self.session, []).extend((c, time) for c in released)
+        return [_change_dict(c, time) for c in released]
 
     def _in_view(self, c: Change) -> bool:
         if c.pose_before is not None and self.visible(c.id):
@@ -340,11 +350,7 @@ class SessionManager:
 
     def light_name(self) -> str | None:
         """Name of the lighting preset now (None when the scenario declares no lighting)."""
-        if self.lighting is None:
-            return None
-        return self.lighting.preset_at(self.session, 0.0) if not self.lighting.times else next(
-            (n for n, v in self.lighting.presets if v is self._light_obj), None
-        )
+        return self._light_name
 
     def condition(self, name: str) -> SensorCondition:
         """The sensor condition of camera ``name`` in this session."""
@@ -352,8 +358,8 @@ class SessionManager:
 
     # ------------------------------------------------------------------ ground truth
     def changes(self) -> list[dict]:
-        """Every change applied in this run up to now, in order (copies)."""
-        return [dict(c) for j in sorted(self._log) for c in self._log[j]]
+        """Every change applied in this run up to now, in order (new dicts)."""
+        return [_change_dict(c, t) for j in sorted(self._log) for c, t in self._log[j]]
 
     def session_table(self, session: int) -> list[dict]:
         """Every object at the start of ``session``: id, name, class, category, present, pose (and slot).

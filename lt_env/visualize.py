@@ -6,7 +6,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["depth_image", "mask_image", "top_down_map", "CATEGORY_COLORS"]
+__all__ = ["depth_image", "mask_image", "top_down_map", "CATEGORY_COLORS", "CHANGE_COLORS"]
+
+# Edge colours of changed objects on the map, by ChangeSim change kind.
+CHANGE_COLORS = {"new": "#2ca02c", "missing": "#d62728", "moved": "#1f77b4", "replaced": "#9467bd"}
 
 CATEGORY_COLORS = {
     "floor": "#f2f2f2",
@@ -19,6 +22,7 @@ CATEGORY_COLORS = {
     "floor_line": "#e6c619",
     "pallet": "#8c6d46",
     "forklift": "#ff7f0e",
+    "person": "#17becf",
 }
 
 
@@ -47,10 +51,12 @@ def top_down_map(
     paths: dict[str, np.ndarray] | None = None,
     title: str = "",
     highlight: dict[int, str] | None = None,
+    ghosts: Sequence[dict] | None = None,
 ):
     """A matplotlib figure of object footprints (by category) and 2D paths (name -> (N, 2) array).
 
-    ``highlight`` maps object ids to an edge colour (e.g. objects that changed).
+    ``highlight`` maps object ids to an edge colour (e.g. objects that changed); ``ghosts`` are dashed
+    outlines ``{"polygon": (N, 2), "color": str, "label": str}`` (e.g. where a missing object stood).
     """
     import matplotlib
 
@@ -79,6 +85,22 @@ def top_down_map(
             )
         )
         seen.add(cat)
+    labelled = set()
+    for g in ghosts or ():
+        label = g.get("label")
+        ax.add_patch(
+            Polygon(
+                np.asarray(g["polygon"]),
+                closed=True,
+                fill=False,
+                edgecolor=g.get("color", "#d62728"),
+                linestyle="--",
+                linewidth=1.5,
+                label=None if label in labelled else label,
+                zorder=3,
+            )
+        )
+        labelled.add(label)
     for (name, xy), style in zip((paths or {}).items(), ("-", "--", ":", "-."), strict=False):
         xy = np.asarray(xy)
         if len(xy):

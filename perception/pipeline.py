@@ -11,7 +11,8 @@ frames. The steps, each usable on its own:
    to the camera, one 308-bin VFH
    with the camera origin as viewpoint;
 4. :func:`match_segments` - k-NN of query descriptors among stored ones (:class:`VFHIndex`, exact
-   chi-square), the best kept when within ``threshold`` and, optionally, only when mutual.
+   chi-square), the best kept when within ``threshold`` and, optionally, only when mutual; optionally
+   gated by position (stored centroids near the query's, from the frames' poses, e.g. odometry).
 
 :func:`process_frame` chains 1-3 into a :class:`FrameSegments`. Ground truth is never used here.
 """
@@ -24,7 +25,7 @@ from typing import Protocol
 import numpy as np
 from scipy.spatial import cKDTree
 
-from perception.matching import DEFAULT_THRESHOLD, VFHIndex
+from perception.matching import DEFAULT_THRESHOLD, VFHIndex, chi_square
 from perception.pointcloud import PointCloud, from_rgbd
 from perception.vfh import N_BINS, compute_vfh_batch
 
@@ -70,6 +71,8 @@ class PipelineConfig:
     k: int = 6  # neighbours reported per query (the thesis's K)
     threshold: float = DEFAULT_THRESHOLD  # chi-square distance above which a best match is rejected
     mutual: bool = True  # keep a match only if the query is also the stored segment's best query
+    gate_radius: float = 0.0  # m, > 0: only stored segments whose centroid (world, from the frames'
+    # poses, e.g. odometry) lies within this distance of the query's are candidates; 0 = no gate
 
     def __post_init__(self) -> None:
         _positive("min_depth", self.min_depth, allow_zero=True)
@@ -85,6 +88,9 @@ class PipelineConfig:
         _positive("threshold", self.threshold, allow_zero=True)
         if not isinstance(self.mutual, bool | np.bool_):
             raise ValueError(f"mutual must be a bool, got {self.mutual!r}")
+        if not isinstance(self.size_component, bool | np.bool_):
+            raise ValueError(f"size_component must be a bool, got {self.size_component!r}")
+        _positive("gate_radius", self.gate_radius, allow_zero=True)
 
 
 @dataclass(frozen=True)
@@ -241,37 +247,85 @@ def process_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, segmenter: 
     return FrameSegments(cloud, labels, ids, desc, sizes, cen, T)
 
 
-def match_segments(query: FrameSegments | np.ndarray, stored: FrameSegments | tuple[np.ndarray, np.ndarray],
+def _gated_distances(q_desc: np.ndarray, q_xyz: np.ndarray, s_desc: np.ndarray, s_xyz: np.ndarray,
+                     radius: float) -> np.ndarray:
+    """(Q, M) chi-square distances, inf where the two centroids are farther apart than ``radius``."""
+    out = np.full((q_desc.shape[0], s_desc.shape[0]), np.inf)
+    if not (q_desc.shape[0] and s_desc.shape[0]):
+        return out
+    cand = cKDTree(s_xyz).query_ball_point(q_xyz, r=radius)
+    for i, rows in enumerate(cand):
+        if rows:
+            rows = np.sort(np.asarray(rows, np.int64))
+            out[i, rows] = chi_square(q_desc[i:i + 1], s_desc[rows])[0]
+    return out
+
+
+def _knn_rows(dist: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The k least finite entries per row, sorted by (distance, column); -1 / inf padding."""
+    q, m = dist.shape
+    order = np.lexsort((np.broadcast_to(np.arange(m), dist.shape), dist), axis=1)[:, :k]
+    d = np.take_along_axis(dist, order, axis=1)
+    rows = np.where(np.isfinite(d), order, -1)
+    pad = k - rows.shape[1]
+    if pad > 0:
+        rows = np.pad(rows, ((0, 0), (0, pad)), constant_values=-1)
+        d = np.pad(d, ((0, 0), (0, pad)), constant_values=np.inf)
+    return rows.astype(np.int64), d
+
+
+def match_segments(query: FrameSegments | np.ndarray, stored: FrameSegments | tuple[np.ndarray, ...],
                    config: PipelineConfig | None = None, index: VFHIndex | None = None) -> MatchResult:
     """k nearest stored segments of each query segment; best accepted within ``threshold`` (and mutual).
 
     ``query`` is a frame or a (Q, 308) descriptor array; ``stored`` a frame or ``(descriptors (M, 308),
-    ids (M,))``. ``index``, if given, must be ``VFHIndex(descriptors, ids)`` of the same stored rows (to
-    reuse it). Mutual: the query must also be the nearest query of its best stored descriptor.
+    ids (M,)[, world centroids (M, 3)])``. ``index``, if given, must be ``VFHIndex(descriptors, ids)`` of
+    the same stored rows (to reuse it). Mutual: the query must also be the nearest query of its best
+    stored descriptor. With ``gate_radius`` > 0 the query must be a frame with a pose and the stored rows
+    need world centroids; candidates are then the stored segments whose centroid lies within the radius
+    of the query's (world frame), and their distances are computed exactly (brute force over them).
     """
     cfg = config or PipelineConfig()
     q = np.asarray(query.descriptors if isinstance(query, FrameSegments) else query)
+    s_xyz = None
     if isinstance(stored, FrameSegments):
         s_desc, s_ids = stored.descriptors, stored.segment_ids
-    elif isinstance(stored, tuple) and len(stored) == 2:
+        s_xyz = stored.centroids_world() if stored.pose is not None else None
+    elif isinstance(stored, tuple) and len(stored) in (2, 3):
         s_desc, s_ids = np.asarray(stored[0]), np.asarray(stored[1])
+        s_xyz = np.asarray(stored[2], np.float64) if len(stored) == 3 else None
     else:
-        raise ValueError(f"stored must be a FrameSegments or (descriptors, ids), got {type(stored).__name__}")
-    if index is None:
-        index = VFHIndex(s_desc, s_ids)
-    elif len(index) != len(s_ids):
-        raise ValueError(f"index holds {len(index)} descriptors but stored has {len(s_ids)}")
+        raise ValueError("stored must be a FrameSegments or (descriptors, ids[, world centroids]), got "
+                         f"{type(stored).__name__}")
     k = int(cfg.k)
-    if q.ndim != 2 or q.shape[1] != index.dim:
-        raise ValueError(f"query descriptors must have shape (Q, {index.dim}), got {q.shape}")
+    gated = cfg.gate_radius > 0
+    if gated and not (isinstance(query, FrameSegments) and query.pose is not None and s_xyz is not None):
+        raise ValueError("gate_radius > 0 needs a query frame with a pose and stored world centroids "
+                         "(a FrameSegments with a pose or a 3-tuple)")
+    if s_xyz is not None and s_xyz.shape != (len(s_ids), 3):
+        raise ValueError(f"stored world centroids must have shape ({len(s_ids)}, 3), got {s_xyz.shape}")
+    if index is None and not gated:
+        index = VFHIndex(s_desc, s_ids)
+    if index is not None and len(index) != len(s_ids):
+        raise ValueError(f"index holds {len(index)} descriptors but stored has {len(s_ids)}")
+    if q.ndim != 2 or q.shape[1] != s_desc.shape[1]:
+        raise ValueError(f"query descriptors must have shape (Q, {s_desc.shape[1]}), got {q.shape}")
     if q.shape[0] == 0:
         return MatchResult(np.zeros((0, k), np.int64), np.zeros((0, k)), np.zeros(0, np.int64))
-    rows, dist = index.query_rows(q, k=k)
-    neigh = np.where(rows >= 0, index.ids[np.maximum(rows, 0)], -1)
+    s_ids = np.asarray(s_ids, np.int64)
+    if gated:
+        D = _gated_distances(q, query.centroids_world(), s_desc, s_xyz, cfg.gate_radius)
+        rows, dist = _knn_rows(D, k)
+    else:
+        rows, dist = index.query_rows(q, k=k)
+    neigh = np.where(rows >= 0, s_ids[np.maximum(rows, 0)], -1)
     ok = (rows[:, 0] >= 0) & (dist[:, 0] <= cfg.threshold)
     if cfg.mutual and ok.any():
-        back_rows, _ = VFHIndex(q, np.arange(q.shape[0])).query_rows(s_desc, k=1)
-        ok &= back_rows[np.maximum(rows[:, 0], 0), 0] == np.arange(q.shape[0])
+        if gated:
+            back = _knn_rows(D.T, 1)[0][:, 0]
+        else:
+            back = VFHIndex(q, np.arange(q.shape[0])).query_rows(s_desc, k=1)[0][:, 0]
+        ok &= back[np.maximum(rows[:, 0], 0)] == np.arange(q.shape[0])
     best = np.where(ok, neigh[:, 0], -1)
     return MatchResult(neigh.astype(np.int64), dist.astype(np.float64), best.astype(np.int64))
 

@@ -5,7 +5,8 @@ Profiles: ``d435`` (2 cameras 640x480 RGB-D), ``rl`` (2 cameras 128x96) and ``bl
 The baseline, measured in the same run on the same env and robot pose, is the bare ``getCameraImage``
 calls of the same cameras (same matrices, flags and light) for camera profiles and the bare
 ``stepSimulation`` substeps for ``blind``; ratio = baseline time / env step time (1.0 = no overhead).
-Also: RSS before/after 10k blind steps, and the cost of ``reset()`` in env steps.
+Also: RSS before/after 10k blind steps, and the cost of a session change (``reset()`` to the next
+session of the default warehouse's schedule), a new run and a session jump, in rl env steps.
 
     python scripts/bench_env.py [--quick] [--renderer tiny|egl|auto] [--json out.json]
 """
@@ -56,6 +57,18 @@ def timed(fn, n: int, batches: int) -> float:
     return statistics.median(out)
 
 
+def interleaved(fns: dict, n: int, batches: int) -> dict:
+    """Median seconds per call of each function, batches interleaved so machine noise hits all alike."""
+    out: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(batches):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            out[k].append((time.perf_counter() - t0) / n)
+    return {k: statistics.median(v) for k, v in out.items()}
+
+
 def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) -> dict:
     env = gym.make("LTWarehouse-v0", renderer=renderer, **kwargs).unwrapped
     try:
@@ -63,17 +76,20 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
         action = np.array([0.0, 0.0, 0.0], dtype=np.float32)  # stand still: the same view every step
         for _ in range(3):
             env.step(action)
-        step_s = timed(lambda: env.step(action), n, batches)
         c = env.client
+        culler = env._culler
+        fns = {"env": lambda: env.step(action)}
         if env.cameras:
             calls = []
             for cam_name, cam in env.cameras.items():
-                view = view_matrix(env.robot.T_world_link(f"camera_{cam_name}_optical_frame"))
-                calls.append((cam, view))
+                T = env.robot.T_world_link(f"camera_{cam_name}_optical_frame")
+                calls.append((cam, T, view_matrix(T)))
             light = _light_kwargs(None)
 
-            def bare():
-                for cam, view in calls:
+            def render_all(cull: bool):
+                for cam, T, view in calls:
+                    if cull:
+                        culler.cull(T, cam.K, cam.width, cam.height, cam.near, cam.far)
                     p.getCameraImage(
                         cam.width,
                         cam.height,
@@ -85,6 +101,14 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
                         **light,
                     )
 
+            def bare():
+                if culler is not None:
+                    culler.reveal_all()  # the bare baseline renders the whole scene, as PyBullet alone would
+                render_all(False)
+
+            fns["bare"] = bare
+            if culler is not None:
+                fns["culled"] = lambda: render_all(True)
             baseline = f"getCameraImage x{len(calls)}"
         else:
             substeps = env._substeps
@@ -93,17 +117,24 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
                 for _ in range(substeps):
                     p.stepSimulation(physicsClientId=c)
 
+            fns["bare"] = bare
             baseline = f"stepSimulation x{substeps}"
-        base_s = timed(bare, n, batches)
-        return {
+        t = interleaved(fns, n, batches)
+        result = {
             "profile": name,
             "renderer": env.renderer,
-            "env_steps_per_s": 1.0 / step_s,
-            "env_step_ms": step_s * 1e3,
+            "env_steps_per_s": 1.0 / t["env"],
+            "env_step_ms": t["env"] * 1e3,
             "baseline": baseline,
-            "baseline_ms": base_s * 1e3,
-            "ratio": base_s / step_s,
+            "baseline_ms": t["bare"] * 1e3,
+            "ratio": t["bare"] / t["env"],
         }
+        if "culled" in t:
+            # What the env adds on top of its own (culled) rendering: physics, depth, noise, masks, odometry, info.
+            result["culled_render_ms"] = t["culled"] * 1e3
+            result["overhead_ms"] = (t["env"] - t["culled"]) * 1e3
+            result["ratio_to_culled_render"] = t["culled"] / t["env"]
+        return result
     finally:
         env.close()
 
@@ -136,13 +167,27 @@ def bench_memory(steps: int) -> dict:
 
 
 def bench_reset(renderer: str, n: int) -> dict:
+    """Cost of resets in rl env steps: the next session (planned afresh: every reset() reaches a session
+    not visited before), a new run (``reset(seed=...)``) and a jump back to an already planned session."""
     env = gym.make("LTWarehouse-v0", renderer=renderer, **PROFILES["rl"]).unwrapped
     try:
         env.reset(seed=0)
         zero = np.zeros(3, dtype=np.float32)
         step_s = timed(lambda: env.step(zero), 20, 3)
         reset_s = timed(lambda: env.reset(), n, 3)
-        return {"reset_ms": reset_s * 1e3, "step_ms": step_s * 1e3, "reset_in_steps": reset_s / step_s}
+        changes = len(env.ground_truth()["changes"]) / max(env.ground_truth()["session"], 1)
+        seeds = iter(range(1, 10_000))
+        run_s = timed(lambda: env.reset(seed=next(seeds)), n, 3)
+        env.reset(seed=0, options={"session": 8})
+        jump_s = timed(lambda: env.reset(options={"session": 3}), n, 3)
+        return {
+            "reset_ms": reset_s * 1e3,
+            "step_ms": step_s * 1e3,
+            "reset_in_steps": reset_s / step_s,
+            "changes_per_session": changes,
+            "new_run_in_steps": run_s / step_s,
+            "jump_in_steps": jump_s / step_s,
+        }
     finally:
         env.close()
 
@@ -166,6 +211,12 @@ def main() -> int:
             f"{r['profile']:8} {r['renderer']:8} {r['env_steps_per_s']:9.1f} {r['env_step_ms']:9.3f} "
             f"{r['baseline']:>22} {r['baseline_ms']:9.3f} {r['ratio']:6.3f}"
         )
+    for r in results:
+        if "culled_render_ms" in r:
+            print(
+                f"{r['profile']}: frustum-culled render {r['culled_render_ms']:.3f} ms; env overhead beyond it "
+                f"{r['overhead_ms']:.3f} ms (ratio culled render / env step {r['ratio_to_culled_render']:.3f})"
+            )
     mem = bench_memory(1000 if args.quick else args.memory_steps)
     print(
         f"memory: RSS {mem['rss_before_mb']:.1f} MB -> {mem['rss_after_mb']:.1f} MB over {mem['steps']} blind steps "
@@ -173,7 +224,10 @@ def main() -> int:
     )
     rst = bench_reset(args.renderer, 3 if args.quick else 10)
     print(
-        f"reset: {rst['reset_ms']:.1f} ms = {rst['reset_in_steps']:.1f} rl env steps ({rst['step_ms']:.2f} ms each)"
+        f"session change (reset to the next session, ~{rst['changes_per_session']:.0f} changes each): "
+        f"{rst['reset_ms']:.1f} ms = {rst['reset_in_steps']:.1f} rl env steps ({rst['step_ms']:.2f} ms each; "
+        f"goal < 50); new run {rst['new_run_in_steps']:.1f} steps, jump to a planned session "
+        f"{rst['jump_in_steps']:.1f} steps"
     )
     if args.json:
         args.json.write_text(json.dumps({"profiles": results, "memory": mem, "reset": rst}, indent=2))

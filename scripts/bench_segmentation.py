@@ -1,21 +1,33 @@
-"""Benchmark the segmenters on a synthetic 640x480 shelf frame: per-stage medians, Hz, overlap with
-ground truth, and ratios to the baselines measured in the same run.
+"""Benchmark the segmenters on 640x480 frames (a synthetic shelf frame and the rendered env frame of
+tests/data): per-stage medians, Hz, overlap with ground truth, and ratios to baselines measured in the
+same run.
 
-Usage: python scripts/bench_segmentation.py [--repeats 7] [--seed 0]
+Usage: NUMBA_NUM_THREADS=1 taskset -c 0 python scripts/bench_segmentation.py [--repeats 7] [--seed 0]
+           [--baseline DIR]
+
+``--baseline DIR``: a copy of ``perception/segmentation`` (e.g. ``cp -r perception/segmentation
+/tmp/seg_before``) whose ``SupervoxelSegmenter`` is timed in the same run, interleaved with the current
+one, for a before/after comparison per stage.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from perception.evaluation import segmentation_metrics
+from perception.pointcloud import from_rgbd
 from perception.segmentation import PlaneClusterSegmenter, RegionGrowingSegmenter, SupervoxelSegmenter
 from perception.segmentation.synthetic import shelf_scene
 
 THESIS_HZ = 0.402  # PCL pipeline of the thesis, best parameters (section 4.2)
+ENV_FRAME = Path(__file__).resolve().parents[1] / "tests" / "data" / "seg_env_frame.npz"
 
 
 def overlap(labels: np.ndarray, gt: np.ndarray) -> tuple[float, int, int]:
@@ -35,47 +47,100 @@ def overlap(labels: np.ndarray, gt: np.ndarray) -> tuple[float, int, int]:
     return float(table[r, c].sum() / ok.sum()), int(separated), len(boxes)
 
 
+def load_baseline(path: Path):
+    """Import a copy of the segmentation package under another name (its imports are relative)."""
+    init = path / "__init__.py"
+    if not init.is_file():
+        raise ValueError(f"--baseline {path}: no __init__.py (expected a copy of perception/segmentation)")
+    spec = importlib.util.spec_from_file_location("seg_baseline", init, submodule_search_locations=[str(path)])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["seg_baseline"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def frames(seed: int) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    pts, cols, gt = shelf_scene(np.random.default_rng(seed))
+    out = {"synthetic shelf": (pts, cols, gt)}
+    if ENV_FRAME.is_file():
+        f = np.load(ENV_FRAME)
+        c = from_rgbd(f["rgb"], f["depth_mm"].astype(np.float64) / 1000.0, f["K"])
+        out["env frame (LTWarehouse-v0, seed 0)"] = (
+            c.points.astype(np.float32), c.colors, f["gt"][c.pixels[:, 1], c.pixels[:, 0]].astype(np.int64))
+    return out
+
+
+def time_segmenters(segs: dict[str, object], pts, cols, repeats: int):
+    """Interleaved timing: per segmenter the median wall / cpu time, stage medians and the labels."""
+    labels = {name: seg.segment(pts, cols) for name, seg in segs.items()}  # compile / warm up
+    walls = {name: [] for name in segs}
+    cpus = {name: [] for name in segs}
+    stages = {name: [] for name in segs}
+    for _ in range(repeats):
+        for name, seg in segs.items():
+            w0, c0 = time.perf_counter(), time.process_time()
+            labels[name] = seg.segment(pts, cols)
+            walls[name].append(time.perf_counter() - w0)
+            cpus[name].append(time.process_time() - c0)
+            if getattr(seg, "last_timings", None):
+                stages[name].append(dict(seg.last_timings))
+    return {name: (float(np.median(walls[name])), float(np.median(cpus[name])), stages[name], labels[name])
+            for name in segs}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--baseline", type=Path, default=None, help="copy of perception/segmentation to compare")
     args = ap.parse_args()
-    pts, cols, gt = shelf_scene(np.random.default_rng(args.seed))
-    print(f"frame: {int(np.isfinite(pts[:, 0]).sum())} points, {len(np.unique(gt[gt >= 0]))} objects")
-    configs = {
-        "supervoxel (thesis defaults)": SupervoxelSegmenter(),
-        "supervoxel (single-camera transform)": SupervoxelSegmenter(use_single_camera_transform=True),
-        "supervoxel (seed 0.25)": SupervoxelSegmenter(seed_resolution=0.25),
-        "supervoxel (seed 0.25, rgb + equalization)": SupervoxelSegmenter(
-            seed_resolution=0.25, rgb_color_space=True, adapt_lambda=False, equalization=True),
-        "baseline plane+cluster": PlaneClusterSegmenter(rng=np.random.default_rng(args.seed)),
-        "baseline region growing": RegionGrowingSegmenter(),
-    }
-    medians = {}
-    for name, seg in configs.items():
-        seg.segment(pts, cols)  # compile / warm up
-        walls, cpus, stages = [], [], []
-        for _ in range(args.repeats):
-            w0, c0 = time.perf_counter(), time.process_time()
-            labels = seg.segment(pts, cols)
-            walls.append(time.perf_counter() - w0)
-            cpus.append(time.process_time() - c0)
-            if isinstance(seg, SupervoxelSegmenter):
-                stages.append(seg.last_timings)
-        wall, cpu = float(np.median(walls)), float(np.median(cpus))
-        medians[name] = wall
-        ov, sep, nbox = overlap(labels, gt)
-        print(f"\n{name}: median wall {wall * 1e3:.1f} ms ({1 / wall:.2f} Hz), cpu {cpu * 1e3:.1f} ms "
-              f"({1 / cpu:.2f} Hz); overlap {ov:.3f}, boxes separated {sep}/{nbox}, "
-              f"segments {len(np.unique(labels[labels >= 0]))}")
-        if stages:
+    base_mod = load_baseline(args.baseline) if args.baseline else None
+    for fname, (pts, cols, gt) in frames(args.seed).items():
+        print(f"\n=== {fname}: {int(np.isfinite(pts[:, 0]).sum())} points, {len(np.unique(gt[gt >= 0]))} objects")
+        configs = {
+            "supervoxel (thesis defaults)": {},
+            "supervoxel (single-camera transform)": {"use_single_camera_transform": True},
+            "supervoxel (seed 0.25)": {"seed_resolution": 0.25},
+            "supervoxel (seed 0.25, rgb + equalization)": {
+                "seed_resolution": 0.25, "rgb_color_space": True, "adapt_lambda": False, "equalization": True},
+        }
+        medians = {}
+        for name, kw in configs.items():
+            segs = {"now": SupervoxelSegmenter(**kw)}
+            if base_mod is not None:
+                segs["baseline"] = base_mod.SupervoxelSegmenter(**kw)
+            res = time_segmenters(segs, pts, cols, args.repeats)
+            wall, cpu, stages, labels = res["now"]
+            medians[name] = wall
+            ov, sep, nbox = overlap(labels, gt)
+            wov = segmentation_metrics(gt, labels).wov
+            print(f"\n{name}: median wall {wall * 1e3:.1f} ms ({1 / wall:.2f} Hz), cpu {cpu * 1e3:.1f} ms "
+                  f"({1 / cpu:.2f} Hz); overlap {ov:.3f}, WOv {wov:.4f}, boxes separated {sep}/{nbox}, "
+                  f"segments {len(np.unique(labels[labels >= 0]))}")
+            head = f"    {'stage':<11} {'now ms':>8}" + (f" {'baseline':>9} {'ratio':>6}" if base_mod else "")
+            print(head)
             for k in stages[0]:
                 v = float(np.median([s[k] for s in stages]))
-                print(f"    {k:<11} {v * 1e3:7.1f} ms  ({1 / v if v > 0 else float('inf'):8.1f} Hz)")
-    base = medians["baseline plane+cluster"]
-    print("\nratios (wall time / plane+cluster baseline, same run):")
-    for name, t in medians.items():
-        print(f"    {name:<45} {t / base:5.2f}x   {1 / t / THESIS_HZ:6.1f}x the thesis's {THESIS_HZ} Hz")
+                line = f"    {k:<11} {v * 1e3:8.1f}"
+                if base_mod is not None:
+                    b = float(np.median([s[k] for s in res["baseline"][2]]))
+                    line += f" {b * 1e3:9.1f} {v / b if b > 0 else float('nan'):6.2f}"
+                print(line)
+            if base_mod is not None:
+                same = float(np.mean(res["baseline"][3] == labels))
+                print(f"    labels equal to the baseline's on {same:.4f} of the points")
+        for name, seg in (("baseline plane+cluster", PlaneClusterSegmenter(rng=np.random.default_rng(args.seed))),
+                          ("baseline region growing", RegionGrowingSegmenter())):
+            wall, cpu, _, labels = time_segmenters({name: seg}, pts, cols, args.repeats)[name]
+            medians[name] = wall
+            ov, sep, nbox = overlap(labels, gt)
+            print(f"\n{name}: median wall {wall * 1e3:.1f} ms ({1 / wall:.2f} Hz), cpu {cpu * 1e3:.1f} ms; "
+                  f"overlap {ov:.3f}, WOv {segmentation_metrics(gt, labels).wov:.4f}, boxes separated "
+                  f"{sep}/{nbox}, segments {len(np.unique(labels[labels >= 0]))}")
+        base = medians["baseline plane+cluster"]
+        print("\nratios (wall time / plane+cluster baseline, same run):")
+        for name, t in medians.items():
+            print(f"    {name:<45} {t / base:5.2f}x   {1 / t / THESIS_HZ:6.1f}x the thesis's {THESIS_HZ} Hz")
 
 
 if __name__ == "__main__":

@@ -46,15 +46,31 @@ from perception.segmentation import SupervoxelSegmenter  # noqa: E402
 
 __all__ = ["Frame", "PRESETS", "render_env_frames", "synthetic_frames", "run_preset", "main"]
 
-# Chosen for this world (metric depth): seeds small enough for single boxes, otherwise the thesis's values.
-TUNED_SEGMENTER = {"seed_resolution": 0.25}
-TUNED_PIPELINE = {"min_segment_points": 300, "max_depth": 4.0, "mutual": True}
-THESIS_PIPELINE = {"min_segment_points": 50, "max_depth": 10.0, "mutual": False}
+# Chosen for this world (metric depth) on the pooled frame pairs of START_POSES (so these figures are
+# tuning-set figures; HELDOUT_POSES checks them on pairs not used for the choice): supervoxel seeds small
+# enough for single boxes and a stricter merge; segments of >= 2000 points within 4 m; VFH on a 1 cm grid
+# per segment with its size component (f4) on, which separates same-looking planes of different size.
+TUNED_SEGMENTER = {"seed_resolution": 0.2, "threshold": 0.1}
+TUNED_PIPELINE = {"min_segment_points": 2000, "max_depth": 4.0, "mutual": True, "size_component": True,
+                  "normal_k": 20, "descriptor_leaf": 0.01, "threshold": 100.0}
+# The same plus a position gate from wheel odometry: candidates are the stored segments whose centroid lies
+# within 0.3 m of the query's; several query segments may share a stored one (no mutual); no absolute
+# threshold (1000 = the largest possible chi-square of two such VFHs, 2 x 5 components x 100), because the
+# chi-square scale depends on the depth noise: noise-free planes give spiky histograms whose distances for
+# the same object reach several hundred.
+GATED_PIPELINE = {**TUNED_PIPELINE, "mutual": False, "gate_radius": 0.3, "threshold": 1000.0}
+THESIS_PIPELINE = {"min_segment_points": 50, "max_depth": 10.0, "mutual": False, "threshold": 100.0}
 PRESETS: dict[str, tuple[dict, dict]] = {
     "thesis": ({}, THESIS_PIPELINE),
     "tuned": (TUNED_SEGMENTER, TUNED_PIPELINE),
+    "tuned_gated": (TUNED_SEGMENTER, GATED_PIPELINE),
 }
-START_POSE = (-8.0, -3.2, 90.0)  # x, y (m), yaw (deg): in the aisle, facing rack row D at y = 0
+# x, y (m), yaw (deg): in the aisles facing a rack row 2-3 m away (D from the south, C from the north, B).
+START_POSES = ((-8.0, -3.2, 90.0), (-12.0, -3.2, 90.0), (-4.0, -3.2, 90.0), (-10.0, -0.8, -90.0),
+               (-6.0, -0.8, -90.0), (-6.0, -7.2, 90.0))
+HELDOUT_POSES = ((-14.0, -3.2, 90.0), (-2.0, -0.8, -90.0), (-10.0, -7.2, 90.0), (-13.0, 4.2, -90.0))
+START_POSE = START_POSES[0]
+_SYNTH_PITCH = 0.12  # rad, the camera pitch of perception.segmentation.synthetic.shelf_scene
 
 
 @dataclass(frozen=True)
@@ -65,7 +81,8 @@ class Frame:
     depth: np.ndarray  # (H, W) float32 m, 0 = invalid
     K: np.ndarray  # (3, 3)
     instances: np.ndarray  # (H, W) int32 object id per pixel, -1 none
-    pose: np.ndarray | None = None  # 4x4 camera (optical) -> world
+    pose: np.ndarray | None = None  # 4x4 camera (optical) -> odometry frame, as the robot estimates it
+    true_pose: np.ndarray | None = None  # 4x4 camera -> world, ground truth (report only)
 
 
 def _pose_matrix(xyz: list[float], quat: list[float]) -> np.ndarray:
@@ -78,29 +95,50 @@ def _pose_matrix(xyz: list[float], quat: list[float]) -> np.ndarray:
     return T
 
 
+def _planar(x: float, y: float, yaw: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    T[:2, 3] = x, y
+    return T
+
+
 def render_env_frames(step: float, depth_noise: bool, width: int = 640, height: int = 480,
                       camera: str = "top", start: tuple[float, float, float] = START_POSE,
-                      seed: int = 0) -> tuple[Frame, Frame]:
-    """Render the stored frame at ``start`` and the query frame ``step`` m further along the heading."""
+                      seed: int = 0, speed: float = 0.5) -> tuple[Frame, Frame]:
+    """Take the stored frame at ``start``, drive ``step`` m forward (by odometry), take the query frame.
+
+    Each frame's ``pose`` is the camera in the odometry frame (the robot's wheel odometry, noisy, as a
+    real robot would know it); the true poses are kept in ``true_pose`` for the report only.
+    """
     import gymnasium as gym
 
     import lt_env  # noqa: F401  (registers the env)
 
     env = gym.make("LTWarehouse-v0", width=width, height=height, cameras=[camera], depth_noise=depth_noise)
     try:
-        frames = []
         x, y, yaw_deg = start
-        yaw = np.deg2rad(yaw_deg)
-        for d in (0.0, step):
-            pose = (x + d * np.cos(yaw), y + d * np.sin(yaw), yaw)
-            obs, _ = env.reset(seed=seed, options={"robot_pose": pose})
+        obs, _ = env.reset(seed=seed, options={"robot_pose": (x, y, np.deg2rad(yaw_deg))})
+        T_base_cam = env.unwrapped.camera_info(camera)["T_base_optical"]
+
+        def grab(o: dict) -> Frame:
             gt = env.unwrapped.ground_truth()
-            info = env.unwrapped.camera_info(camera)
             rp = gt["robot"]["pose"]
-            T = _pose_matrix(rp[:3], rp[3:]) @ info["T_base_optical"]
-            frames.append(Frame(obs[f"rgb_{camera}"], obs[f"depth_{camera}"], np.asarray(info["K"]),
-                                np.asarray(gt["masks"][camera], np.int32), T))
-        return frames[0], frames[1]
+            ox, oy, oyaw = (float(v) for v in o["odom"][:3])
+            return Frame(o[f"rgb_{camera}"].copy(), o[f"depth_{camera}"].copy(),
+                         np.asarray(env.unwrapped.camera_info(camera)["K"]),
+                         np.asarray(gt["masks"][camera], np.int32), _planar(ox, oy, oyaw) @ T_base_cam,
+                         _pose_matrix(rp[:3], rp[3:]) @ T_base_cam)
+
+        stored = grab(obs)
+        n = 0
+        max_steps = int(30 * (step / max(speed, 1e-3) + 5))
+        while obs["odom"][0] < step - 0.05 and n < max_steps:  # ~0.05 m of braking follows
+            obs, *_ = env.step(np.array([speed, 0.0, 0.0]))
+            n += 1
+        while np.abs(obs["odom"][3:]).max() > 1e-3 and n < 2 * max_steps:
+            obs, *_ = env.step(np.zeros(3))
+            n += 1
+        return stored, grab(obs)
     finally:
         env.close()
 
@@ -115,6 +153,10 @@ def synthetic_frames(step: float, seed: int = 0, stride: int = 1) -> tuple[Frame
 
     frames = []
     for d in (2.2, 2.2 - step):
+        # Bringing the scene d nearer = the camera driving forward (horizontally) by 2.2 - d; in the stored
+        # camera's optical frame that is (0, -sin p, cos p) with shelf_scene's pitch p.
+        pose = np.eye(4)
+        pose[:3, 3] = (2.2 - d) * np.array([0.0, -np.sin(_SYNTH_PITCH), np.cos(_SYNTH_PITCH)])
         pts, cols, lab = shelf_scene(np.random.default_rng(seed), distance=d)
         depth = np.nan_to_num(pts[:, 2].reshape(480, 640), nan=0.0).astype(np.float32)
         rgb = cols.reshape(480, 640, 3)
@@ -123,7 +165,7 @@ def synthetic_frames(step: float, seed: int = 0, stride: int = 1) -> tuple[Frame
         if stride > 1:
             depth, rgb, inst = depth[::stride, ::stride], rgb[::stride, ::stride], inst[::stride, ::stride]
             K[:2] /= stride  # kept pixel u = stride * u': fx, cx scale by 1 / stride
-        frames.append(Frame(np.ascontiguousarray(rgb), np.ascontiguousarray(depth), K, inst))
+        frames.append(Frame(np.ascontiguousarray(rgb), np.ascontiguousarray(depth), K, inst, pose, pose))
     return frames[0], frames[1]
 
 
@@ -250,14 +292,20 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--depth-noise", choices=("on", "off", "both"), default="on",
                     help="D435 depth noise of the env (default on, the faithful setting)")
     ap.add_argument("--no-depth-noise", dest="depth_noise", action="store_const", const="off")
-    ap.add_argument("--presets", default="thesis,tuned", help="comma-separated: " + ", ".join(PRESETS))
-    ap.add_argument("--step", type=float, default=0.6, help="m the robot moves forward between frames")
+    ap.add_argument("--presets", default=",".join(PRESETS), help="comma-separated: " + ", ".join(PRESETS))
+    ap.add_argument("--pairs", type=int, default=len(START_POSES),
+                    help="frame pairs, the first n start poses of the pose set (pooled scores)")
+    ap.add_argument("--pose-set", choices=("tuning", "heldout"), default="tuning",
+                    help=f"start poses: tuning {START_POSES} or heldout {HELDOUT_POSES}")
+    ap.add_argument("--step", type=float, default=0.6, help="m the robot drives forward between frames")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--stride", type=int, default=1, help="synthetic mode: keep every n-th pixel")
     ap.add_argument("--camera", default="top")
     ap.add_argument("--k", type=int, default=6)
-    ap.add_argument("--threshold", type=float, default=100.0)
+    ap.add_argument("--threshold", type=float, default=None, help="chi-square threshold (default: preset's)")
+    ap.add_argument("--min-segment-points", type=int, default=None,
+                    help="segments below this are dropped (default: preset's; scale it for low resolutions)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--hausdorff-every", type=int, default=8, help="subsample of the Hausdorff score")
     ap.add_argument("--out", type=Path, default=Path("out/reference"))
@@ -266,37 +314,68 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     unknown = [p for p in args.presets.split(",") if p not in PRESETS]
     if unknown:
         ap.error(f"--presets: unknown {unknown}, known {list(PRESETS)}")
+    args.poses = START_POSES if args.pose_set == "tuning" else HELDOUT_POSES
+    if not 1 <= args.pairs:
+        ap.error(f"--pairs must be >= 1, got {args.pairs}")
+    args.pairs = min(args.pairs, len(args.poses))
     return args
+
+
+def _frame_pairs(args: argparse.Namespace, noise: bool) -> list[tuple[Frame, Frame]]:
+    if args.synthetic:
+        return [synthetic_frames(args.step, args.seed + i, args.stride) for i in range(args.pairs)]
+    from tqdm import tqdm
+
+    return [render_env_frames(args.step, noise, args.width, args.height, args.camera, start, args.seed)
+            for start in tqdm(args.poses[:args.pairs], desc="rendering frame pairs", leave=False)]
 
 
 def main(argv: list[str] | None = None) -> dict:
     """Run the experiment for each preset and noise setting; print, save pictures and summary.json."""
+    from tqdm import tqdm
+
     args = _parse(argv)
     noises = [True, False] if args.depth_noise == "both" else [args.depth_noise == "on"]
     if args.synthetic:
         noises = [True]  # the synthetic scene has its own fixed noise
-    runs = {}
+    runs: dict[str, dict] = {}
     for noise in noises:
-        if args.synthetic:
-            stored, query = synthetic_frames(args.step, args.seed, args.stride)
-        else:
-            stored, query = render_env_frames(args.step, noise, args.width, args.height, args.camera,
-                                              seed=args.seed)
+        pairs = _frame_pairs(args, noise)
         for name in args.presets.split(","):
             seg_params, pipe = PRESETS[name]
-            cfg = PipelineConfig(**{**pipe, "k": args.k, "threshold": args.threshold})
+            over: dict = {"k": args.k}
+            if args.threshold is not None:
+                over["threshold"] = args.threshold
+            if args.min_segment_points is not None:
+                over["min_segment_points"] = args.min_segment_points
+            cfg = PipelineConfig(**{**pipe, **over})
             tag = f"{name}_{'synthetic' if args.synthetic else ('noise' if noise else 'clean')}"
             print(f"\n=== {tag}: segmenter {seg_params or 'thesis defaults'}, pipeline {pipe} ===")
-            out_dir = None if args.no_pictures else args.out / tag
-            runs[tag] = run_preset(stored, query, seg_params, cfg, out_dir, args.hausdorff_every)
-    print("\nsummary (re-identification):")
-    for tag, s in runs.items():
-        r = s["reid"]
-        print(f"  {tag:<20} precision {r['precision']:.3f} ({r['correct']}/{r['matches_made']})  "
-              f"recall {r['recall']:.3f} ({r['correct']}/{r['reidentifiable']})  segments "
-              f"{s['stored']['n_segments']}/{s['query']['n_segments']}")
+            per_pair = []
+            for i, (stored, query) in enumerate(tqdm(pairs, desc=tag, leave=False)):
+                out_dir = None if args.no_pictures or i else args.out / tag
+                if i == 0:
+                    print(f"-- pair 0 (start {args.poses[0] if not args.synthetic else 'synthetic'}):")
+                per_pair.append(run_preset(stored, query, seg_params, cfg, out_dir, args.hausdorff_every,
+                                           verbose=i == 0))
+            c, m, n = (sum(p["reid"][key] for p in per_pair) for key in ("correct", "matches_made",
+                                                                          "reidentifiable"))
+            runs[tag] = {"segmenter": seg_params, "pipeline": asdict(cfg),
+                         "pooled": {"precision": c / m if m else 0.0, "recall": c / n if n else 0.0,
+                                    "correct": c, "matches_made": m, "reidentifiable": n},
+                         "mean_wov": float(np.mean([p[f]["wov"] for p in per_pair for f in ("stored", "query")])),
+                         "pairs": per_pair}
+    print(f"\nsummary: re-identification pooled over {args.pairs} frame pair(s), step {args.step} m:")
+    for tag, r in runs.items():
+        p = r["pooled"]
+        counts = " ".join(f"{q['reid']['correct']}/{q['reid']['matches_made']}/{q['reid']['reidentifiable']}"
+                          for q in r["pairs"])
+        print(f"  {tag:<22} precision {p['precision']:.3f} ({p['correct']}/{p['matches_made']})  recall "
+              f"{p['recall']:.3f} ({p['correct']}/{p['reidentifiable']})  mean WOv {r['mean_wov']:.3f}  "
+              f"per pair correct/made/re-identifiable: {counts}")
     summary = {"command": " ".join(sys.argv), "synthetic": args.synthetic, "step_m": args.step,
-               "camera": args.camera, "start_pose": START_POSE, "size": [args.width, args.height], "runs": runs}
+               "camera": args.camera, "start_poses": args.poses[:args.pairs], "size": [args.width, args.height],
+               "runs": runs}
     write_json(args.out / "summary.json", summary)
     print(f"wrote {args.out / 'summary.json'}")
     return summary

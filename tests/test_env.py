@@ -364,3 +364,43 @@ def test_free_driving_has_no_collision_and_odometry_drifts_only_with_noise():
     assert err_noisy > 2 * err_clean and err_noisy > 0.005, (
         f"noisy odometry should drift, error {err_noisy:.4f} m"
     )
+
+
+def sessions_digest(seed: int) -> str:
+    """Digest of a long-term run: three sessions (next, next, a jump), steps in each, the full change log."""
+    env = gym.make("LTWarehouse-v0", **SMALL)
+    try:
+        h = hashlib.sha256()
+        rng = np.random.default_rng(99)
+        for reset_kw in ({"seed": seed}, {}, {"options": {"session": 4}}):
+            digest(env.reset(**reset_kw), h)
+            for _ in range(20):
+                digest(env.step(rng.uniform(-1, 1, 3).astype(np.float32)), h)
+        digest(env.unwrapped.ground_truth(), h)
+        digest(env.unwrapped.session_table(2), h)
+        return h.hexdigest()
+    finally:
+        env.close()
+
+
+def test_sessions_deterministic_across_processes():
+    here = sessions_digest(5)
+    assert sessions_digest(6) != here
+    here_dir = os.path.dirname(__file__)
+    code = f"import sys; sys.path.insert(0, {here_dir!r}); import test_env; print(test_env.sessions_digest(5))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
+    assert out.stdout.strip().splitlines()[-1] == here
+
+
+def test_info_carries_session_changes_and_lighting(env):
+    _, info = env.reset(seed=0)
+    assert info["session"] == 0 and info["changes"] == [] and info["lighting"] == "day"
+    _, info = env.reset()
+    assert info["session"] == 1 and info["changes"] and info["ground_truth"]["session"] == 1
+    gt = env.unwrapped.ground_truth()
+    assert [c for c in gt["changes"] if c["session"] == 1] == info["changes"]
+    # Session 0's timed change (8 s in) was still due when it ended: applied while the robot was away.
+    assert [c["session"] for c in gt["changes"]].count(0) >= 1
+    assert {"forklift", "worker_0"} <= set(gt["actors"])
+    with pytest.raises(ValueError, match="unknown key"):
+        env.reset(options={"sesion": 1})

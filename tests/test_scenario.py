@@ -246,3 +246,24 @@ def test_defaults_have_no_overlaps() -> None:
     # back-to-back rows touch but do not overlap; the loader accepted them
     for name in ("warehouse", "small"):
         assert load_scenario(name).racks
+
+
+def test_default_warehouse_long_term_sections() -> None:
+    s = load_scenario("warehouse")
+    assert [s.area_of_row(i) for i in range(len(s.racks))] == list("ABCDEFG")
+    assert load_scenario("small").area_of_row(1) == "row_1"
+    assert len(s.patrol) >= 4 and isinstance(s.schedule, dict)
+    assert {a.kind for a in s.actors} == {"forklift", "person"}
+    assert s.lighting.preset_at(3) == "dusk" and s.ageing.rgb_noise_std_per_session > 0
+
+
+def test_long_term_sections_need_a_forklift_and_one_at_most(tmp_path: Path) -> None:
+    d = _small_dict()
+    fl = {"name": "f", "kind": "forklift", "waypoints": [[0.0, 2.5], [3.0, 2.5]]}
+    d["actors"] = [fl, {**fl, "name": "g"}]
+    path = _write(tmp_path, d)
+    _assert_names(_error(path), path, "actors", "forklift")
+    del d["forklift"]
+    d["actors"] = [fl]
+    path = _write(tmp_path, d, "b.yaml")
+    _assert_names(_error(path), path, "actors", "forklift")

@@ -429,3 +429,76 @@ def test_bad_arguments():
     d = changes_for_session(RECS, SLOTS, sched(rm("")), 0, 1)[0].as_dict()
     assert set(d) >= {"session", "time", "id", "kind", "pose_before", "pose_after", "out_of_view"}
     assert d["kind"] == "missing" and d["pose_before"] == list(RECS[1].home_pose) and d["pose_after"] is None
+
+
+# ----------------------------------------------------------------------- homeless records, vocabulary, queue
+
+
+def _homeless_world():
+    recs, slots = world()
+    # Box 300 has no home (present=False): hidden at first, untouched by patterns, placed only by a destination.
+    recs = [*recs, ObjectRecord(300, "semi_static", "box", ("loose",), home_pose=(90.0, 90.0, -5.0, *IDENT),
+                                variant="small", present=False)]
+    return recs, slots
+
+
+def test_homeless_object_starts_hidden_and_takes_no_part_in_patterns():
+    recs, slots = _homeless_world()
+    s = parse_schedule(yaml.safe_load("""
+changes:
+  - {pattern: {name: full, category: box}, trigger: {session: 1}}
+  - {action: appear, ids: [300], trigger: {session: 2}}
+  - {action: appear, ids: [300], to: {free_slot: {rack: 3}}, trigger: {session: 3}}
+"""), recs, slots)
+    tl = Timeline(recs, slots, s, seed=0)
+    assert not tl.state_at(0)[300].present
+    assert 300 not in {c.id for c in tl.changes(1)}, "a pattern never puts a homeless object anywhere"
+    assert tl.changes(2) == [], "appear without a destination has nowhere to put it"
+    (c,) = tl.changes(3)
+    assert c.id == 300 and c.kind == "new" and c.slot_after in (20, 21, 22, 23)
+
+
+def test_vocabulary_extends_known_selector_values():
+    with pytest.raises(ScheduleError, match="rack"):
+        parse_schedule({"changes": [{"action": "remove", "select": {"rack": 9}, "trigger": {"session": 1}}]},
+                       RECS, SLOTS)
+    # Known rack, but no object of this world's records stands there: rejected as selecting nothing.
+    with pytest.raises(ScheduleError, match="selects no object"):
+        parse_schedule({"changes": [{"action": "remove", "select": {"rack": 9}, "trigger": {"session": 1}}]},
+                       RECS, SLOTS, vocabulary={"rack": {9}})
+
+
+def test_queue_next_time():
+    s = sched("""
+changes:
+  - {action: remove, ids: [1], trigger: {session: 1, time: 2.0}}
+  - {action: remove, ids: [2], trigger: {session: 1, time: 5.0}}
+""")
+    q = Timeline(RECS, SLOTS, s, seed=0).queue(1)
+    assert q.next_time() == 2.0
+    q.release(3.0)
+    assert q.next_time() == 5.0
+    q.release(3.0)
+    assert q.next_time() == 5.0
+    q.flush()
+    assert q.next_time() == math.inf and q.done
+    assert ChangeQueue([]).next_time() == math.inf
+
+
+def test_timeline_checkpoints_replay_the_same_states():
+    s = sched("""
+changes:
+  - {action: remove, category: box, trigger: {every: 1, probability: 0.2}}
+  - {action: appear, category: box, trigger: {every: 1, fraction: 0.3}}
+  - {action: swap, select: {rack: 1}, trigger: {every: 3, fraction: 0.4}}
+""")
+    long = Timeline(RECS, SLOTS, s, seed=7)
+    long.state_at(40)  # walked once; only every 16th state is stored
+    assert sorted(long._checkpoints) == [0, 16, 32]
+    for k in (0, 5, 16, 17, 31, 33, 40):
+        fresh = Timeline(RECS, SLOTS, s, seed=7).state_at(k, time=1.0)
+        got = long.state_at(k, time=1.0)
+        assert {i: (v.present, v.pose, v.slot) for i, v in got.items()} == {
+            i: (v.present, v.pose, v.slot) for i, v in fresh.items()
+        }
+    assert len(long.changes(40)) > 0

@@ -157,3 +157,41 @@ def test_random_clouds_give_defined_labels(n: int, seed: int, nan_fraction: floa
     assert labels.max(initial=-1) < max(info.n_segments, 0) or n == 0
     np.testing.assert_array_equal(labels, seg.segment(pts, cols))
     assert set(info.timings) >= {"voxel_grid", "normals", "seeds", "expansion", "merging", "total"}
+
+
+def test_morton_order_interleaves_bits_x_major() -> None:
+    from perception.segmentation.voxel_grid import _morton
+
+    rng = np.random.default_rng(3)
+    for kx, ky, kz in rng.integers(0, 1 << 21, size=(200, 3)):
+        ref = 0
+        for b in range(21):
+            ref |= (((int(kx) >> b) & 1) << (3 * b + 2)) | (((int(ky) >> b) & 1) << (3 * b + 1)) \
+                | (((int(kz) >> b) & 1) << (3 * b))
+        assert _morton(kx, ky, kz) == ref
+
+
+@pytest.mark.parametrize("transform", [False, True])
+def test_sparse_cloud_grows_the_voxel_hash(transform: bool) -> None:
+    """One voxel per point: more voxels than the first hash table holds, so it is rebuilt bigger."""
+    rng = np.random.default_rng(4)
+    pts = rng.permutation(np.arange(5000))[:, None] * [0.1, 0.0, 0.0] + [0.0, 0.0, 2.0]
+    g = voxelize(pts, np.zeros((5000, 3), np.float32), 0.02, transform)
+    assert g.xyz.shape[0] == 5000
+    assert np.array_equal(np.sort(g.point_voxel), np.arange(5000))
+    np.testing.assert_allclose(g.xyz[g.point_voxel], pts.astype(np.float32), atol=1e-6)
+
+
+def test_adjacency_bitmap_equals_sorted_unique_pairs(boxes) -> None:
+    from perception.segmentation.vccs import _adjacency_bitmap, _label_pairs
+
+    pts, cols, _ = boxes
+    r = supervoxel_clustering(pts, cols.astype(np.float32), 0.02, 0.1, 0.2, 0.4, 1.0)
+    k = len(r.pcl_labels)
+    pairs = _label_pairs(r.voxel_labels, r.grid.nbr_ptr, r.grid.nbr_idx)
+    codes = np.unique(pairs[:, 0] * k + pairs[:, 1])
+    expected = np.stack([codes // k, codes % k], axis=1)
+    got = _adjacency_bitmap(r.voxel_labels, r.grid.nbr_ptr, r.grid.nbr_idx, k, np.zeros(0, np.int64),
+                            np.zeros(0, np.int64))
+    np.testing.assert_array_equal(got, expected)
+    assert len(expected) > k  # a real graph, not a chain

@@ -363,3 +363,51 @@ def test_floor_line_footprint_is_a_ring(small) -> None:
     # outer ring reaches width/2 beyond the centre line, inner ring width/2 inside it
     assert xs.max() == pytest.approx(5.5 + 0.06) and xs.min() == pytest.approx(2.5 - 0.06)
     assert np.any(np.isclose(xs, 5.5 - 0.06)) and np.any(np.isclose(ys, -1.5 - 0.06))
+
+
+def test_apply_states_moves_only_what_changed_and_hides(small) -> None:
+    boxes = [o for o in small.objects() if o["category"] == "box" and o["present"]]
+    a, b = boxes[0]["id"], boxes[1]["id"]
+    pa = np.array(small.objects()[a]["pose"])
+    states = {a: (False, pa, None), b: (True, small.objects()[b]["pose"], small.slot_of(b))}
+    assert small.apply_states(states) == [a], "b is already there: nothing to move"
+    assert not small.objects()[a]["present"] and small.slot_of(a) == -1
+    body = small.body_of(a)[0]
+    top = pa[:3] + (0.0, 0.0, boxes[0]["size"][2] / 2 + 0.05)
+
+    def ray() -> int:
+        return p.rayTest(top, pa[:3] - (0.0, 0.0, 0.5), physicsClientId=small.client)[0][0]
+
+    assert ray() != body, "a hidden box blocks no ray"
+    assert small.apply_states({a: (True, pa, 3)}) == [a]
+    assert small.objects()[a]["present"] and small.slot_of(a) == 3
+    assert ray() == body
+    with pytest.raises(ValueError, match="static"):
+        small.apply_states({0: (True, pa, None)})
+
+
+def test_set_planar_entry_and_corners(small) -> None:
+    fid = small.ids("forklift")[0]
+    small.set_planar(fid, 1.0, 2.0, math.pi / 2)
+    e = small.object_entry(fid)
+    assert e == small.objects()[fid] and np.allclose(e["pose"][:3], (1.0, 2.0, 0.0))
+    assert np.allclose(small.pose_of(fid)[5:], (math.sin(math.pi / 4), math.cos(math.pi / 4)))
+    box = next(o for o in small.objects() if o["category"] == "box" and o["present"])
+    c = small.corners_at(box["id"], box["pose"])
+    size = np.asarray(box["size"])
+    assert c.shape == (8, 3) and np.allclose(c.mean(axis=0), box["pose"][:3])
+    assert np.isclose(c[:, 2].max() - c[:, 2].min(), size[2])
+    assert np.isclose(np.linalg.norm(c[0] - c[7]), np.linalg.norm(size))
+    fp = small.footprint_at(box["id"], box["pose"])
+    assert np.allclose(fp.mean(axis=0), box["pose"][:2])
+
+
+def test_people_are_dynamic_bodies_of_their_own(client) -> None:
+    w = World(client, load_scenario("warehouse"))
+    w.build()
+    people = [o for o in w.objects() if o["category"] == "person"]
+    assert people and all(o["class"] == "dynamic" for o in people)
+    assert people[0]["name"] == "worker_0" and np.allclose(people[0]["pose"][:2], (6.8, -4.5))
+    assert len({w.body_of(o["id"])[0] for o in people}) == len(people)
+    seg = _render(client, (6.8, -7.5, 1.0), (6.8, -4.5, 1.0))
+    assert people[0]["id"] in set(w.mask_to_ids(seg).ravel().tolist())

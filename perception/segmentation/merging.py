@@ -76,6 +76,31 @@ def _pair_deltas(i, j, rgb, lab, cen, nrm, rgb_space, convex):
     return dc, dg
 
 
+@nb.njit(cache=True)
+def _region_moments(labels, xyz, rgb, k):
+    """Per region: voxel count, sum and outer-product sum of the voxel centres, sum of the voxel colours
+    floored to integers (PCL stores voxel colours as uint8); voxels summed in index order."""
+    cnt = np.zeros(k)
+    s1 = np.zeros((k, 3))
+    s2 = np.zeros((k, 3, 3))
+    srgb = np.zeros((k, 3))
+    for v in range(labels.shape[0]):
+        r = labels[v]
+        if r < 0:
+            continue
+        cnt[r] += 1.0
+        for a in range(3):
+            s1[r, a] += xyz[v, a]
+            srgb[r, a] += np.floor(rgb[v, a])
+            for b in range(a, 3):
+                s2[r, a, b] += xyz[v, a] * xyz[v, b]
+    for r in range(k):
+        for a in range(3):
+            for b in range(a):
+                s2[r, a, b] = s2[r, b, a]
+    return cnt, s1, s2, srgb
+
+
 class RegionMerger:
     """Greedy merging of adjacent supervoxels; parameters as in Table 4.3 of the thesis."""
 
@@ -125,17 +150,15 @@ class RegionMerger:
               centroid_xyz: np.ndarray, centroid_normal: np.ndarray, adjacency: np.ndarray) -> MergeResult:
         """Merge K supervoxels given per-voxel labels (-1 = none), voxel data and (E, 2) adjacency."""
         k = centroid_xyz.shape[0]
-        ok = voxel_labels >= 0
-        lab = voxel_labels[ok]
-        x = np.asarray(voxel_xyz, np.float64)[ok]
-        rgb8 = np.floor(np.asarray(voxel_rgb, np.float64)[ok])  # PCL stores voxel colours as uint8
-        cnt = np.bincount(lab, minlength=k).astype(np.float64)
-        s1 = np.stack([np.bincount(lab, x[:, a], minlength=k) for a in range(3)], axis=1)
-        s2 = np.empty((k, 3, 3))
-        for a in range(3):
-            for b in range(a, 3):
-                s2[:, a, b] = s2[:, b, a] = np.bincount(lab, x[:, a] * x[:, b], minlength=k)
-        srgb = np.stack([np.bincount(lab, rgb8[:, a], minlength=k) for a in range(3)], axis=1)
+        labels = np.ascontiguousarray(voxel_labels, np.int64)
+        shape = (labels.size, 3)
+        if not (labels.ndim == 1 and np.shape(voxel_xyz) == shape and np.shape(voxel_rgb) == shape):
+            raise ValueError(f"voxel_labels (V,), voxel_xyz and voxel_rgb (V, 3) must agree, got "
+                             f"{labels.shape}, {np.shape(voxel_xyz)}, {np.shape(voxel_rgb)}")
+        if labels.size and labels.max() >= k:
+            raise ValueError(f"voxel_labels must be < the number of supervoxels ({k}), got {labels.max()}")
+        cnt, s1, s2, srgb = _region_moments(labels, np.ascontiguousarray(voxel_xyz, np.float64),
+                                            np.ascontiguousarray(voxel_rgb, np.float64), k)
         self._cnt, self._s1, self._s2, self._srgb = cnt, s1, s2, srgb
         with np.errstate(invalid="ignore", divide="ignore"):
             self._rgb = srgb / cnt[:, None]

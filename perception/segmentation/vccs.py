@@ -31,6 +31,7 @@ from .voxel_grid import VoxelGrid, _morton, compute_voxel_normals, voxelize
 
 __all__ = ["VCCSResult", "expand_supervoxels", "select_seeds", "supervoxel_clustering"]
 
+_CELL_MARGIN = 1e-5  # m, seed cells: bound on key and float32 centre rounding in the pruning tests
 _BOUND_EPS = 1e-9  # safety margin over float64 round-off in the distances and the drift sums
 
 
@@ -56,7 +57,7 @@ class VCCSResult:
 # seeds
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _seed_octree_min(pts: np.ndarray, res: float):
     """Replay PCL's incremental ``adoptBoundingBoxToPoint`` of the seed octree; returns its min corner."""
     eps = 1.1920928955078125e-07
@@ -64,20 +65,18 @@ def _seed_octree_min(pts: np.ndarray, res: float):
     mx = pts[0] + res
     depth = 1
     for i in range(1, pts.shape[0]):
-        p = pts[i]
+        p0, p1, p2 = pts[i, 0], pts[i, 1], pts[i, 2]
         while True:
-            up = np.zeros(3, np.bool_)
-            viol = False
-            for d in range(3):
-                up[d] = p[d] >= mx[d]
-                if p[d] < mn[d] or up[d]:
-                    viol = True
-            if not viol:
+            up0, up1, up2 = p0 >= mx[0], p1 >= mx[1], p2 >= mx[2]
+            if not (up0 or up1 or up2 or p0 < mn[0] or p1 < mn[1] or p2 < mn[2]):
                 break
             side = float(1 << depth) * res
-            for d in range(3):
-                if not up[d]:
-                    mn[d] -= side
+            if not up0:
+                mn[0] -= side
+            if not up1:
+                mn[1] -= side
+            if not up2:
+                mn[2] -= side
             depth += 1
             side = float(1 << depth) * res - eps
             for d in range(3):
@@ -85,7 +84,7 @@ def _seed_octree_min(pts: np.ndarray, res: float):
     return mn
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _seed_keys(pts, mn, sres):
     nv = pts.shape[0]
     keys = np.empty((nv, 3), np.int64)
@@ -97,7 +96,7 @@ def _seed_keys(pts, mn, sres):
     return keys, mort
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _seed_kernel(pts, keys, mort, order, mn, sres, radius, min_points):
     nv = pts.shape[0]
     # occupied seed cells in depth-first (Morton) order, with their voxels (CSR)
@@ -115,33 +114,27 @@ def _seed_kernel(pts, keys, mort, order, mn, sres, radius, min_points):
     r2 = radius * radius
     seeds = np.empty(nc, np.int64)
     ns = 0
+    # a neighbouring cell is scanned only if it can hold a voxel at least as near as the best so far
+    # (nearest voxel) or within the radius (count); _CELL_MARGIN covers float rounding of keys and centre
+    face = max(0.5 * sres - _CELL_MARGIN, 0.0) ** 2
     for ci in range(nc):
         k0 = keys[order[cell_ptr[ci]]]
-        cen = np.empty(3)
-        for a in range(3):  # leaf centre, as float
-            cen[a] = np.float32((k0[a] + 0.5) * sres + mn[a])
+        c0 = np.float32((k0[0] + 0.5) * sres + mn[0])  # leaf centre, as float
+        c1 = np.float32((k0[1] + 0.5) * sres + mn[1])
+        c2 = np.float32((k0[2] + 0.5) * sres + mn[2])
         best, best_d = -1, np.inf
+        for r in range(cell_ptr[ci], cell_ptr[ci + 1]):
+            v = order[r]
+            d = (pts[v, 0] - c0) ** 2 + (pts[v, 1] - c1) ** 2 + (pts[v, 2] - c2) ** 2
+            if d < best_d or (d == best_d and v < best):
+                best, best_d = v, d
         for dx in range(-1, 2):
             for dy in range(-1, 2):
                 for dz in range(-1, 2):
+                    n_off = abs(dx) + abs(dy) + abs(dz)
+                    if n_off == 0 or n_off * face > best_d:
+                        continue
                     kx, ky, kz = k0[0] + dx, k0[1] + dy, k0[2] + dz
-                    if kx < 0 or ky < 0 or kz < 0:
-                        continue
-                    j = np.searchsorted(cell_codes, _morton(kx, ky, kz))
-                    if j >= nc or cell_codes[j] != _morton(kx, ky, kz):
-                        continue
-                    for r in range(cell_ptr[j], cell_ptr[j + 1]):
-                        v = order[r]
-                        d = (pts[v, 0] - cen[0]) ** 2 + (pts[v, 1] - cen[1]) ** 2 + (pts[v, 2] - cen[2]) ** 2
-                        if d < best_d or (d == best_d and v < best):
-                            best, best_d = v, d
-        # voxels within radius of the seed voxel (the ball spans the seed's cell and its neighbours)
-        kp = keys[best]
-        cnt = 0
-        for dx in range(-1, 2):
-            for dy in range(-1, 2):
-                for dz in range(-1, 2):
-                    kx, ky, kz = kp[0] + dx, kp[1] + dy, kp[2] + dz
                     if kx < 0 or ky < 0 or kz < 0:
                         continue
                     code = _morton(kx, ky, kz)
@@ -150,8 +143,35 @@ def _seed_kernel(pts, keys, mort, order, mn, sres, radius, min_points):
                         continue
                     for r in range(cell_ptr[j], cell_ptr[j + 1]):
                         v = order[r]
-                        d = ((pts[v, 0] - pts[best, 0]) ** 2 + (pts[v, 1] - pts[best, 1]) ** 2
-                             + (pts[v, 2] - pts[best, 2]) ** 2)
+                        d = (pts[v, 0] - c0) ** 2 + (pts[v, 1] - c1) ** 2 + (pts[v, 2] - c2) ** 2
+                        if d < best_d or (d == best_d and v < best):
+                            best, best_d = v, d
+        # voxels within radius of the seed voxel (the ball spans the seed's cell and its neighbours)
+        kp = keys[best]
+        b0, b1, b2 = pts[best, 0], pts[best, 1], pts[best, 2]
+        cnt = 0
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    kx, ky, kz = kp[0] + dx, kp[1] + dy, kp[2] + dz
+                    if kx < 0 or ky < 0 or kz < 0:
+                        continue
+                    gap = 0.0  # distance from the seed voxel to the cell's box
+                    for a, ka, pa in ((0, kx, b0), (1, ky, b1), (2, kz, b2)):
+                        lo = mn[a] + ka * sres
+                        if pa < lo:
+                            gap += (lo - pa) ** 2
+                        elif pa > lo + sres:
+                            gap += (pa - lo - sres) ** 2
+                    if np.sqrt(gap) > radius + _CELL_MARGIN:
+                        continue
+                    code = _morton(kx, ky, kz)
+                    j = np.searchsorted(cell_codes, code)
+                    if j >= nc or cell_codes[j] != code:
+                        continue
+                    for r in range(cell_ptr[j], cell_ptr[j + 1]):
+                        v = order[r]
+                        d = (pts[v, 0] - b0) ** 2 + (pts[v, 1] - b1) ** 2 + (pts[v, 2] - b2) ** 2
                         if d <= r2:
                             cnt += 1
         if cnt > min_points:
@@ -208,17 +228,23 @@ def _centroid_move(prev, cent, h, wc, ws, wn, inv_seed):
 
 @nb.njit(cache=True, inline="always")
 def _push(pool_v, pool_next, head, h, v, used):
-    """Append voxel v to helper h's candidate list (a linked list in a growable pool)."""
-    if used == pool_v.shape[0]:
-        bigger_v = np.empty(2 * used, np.int64)
-        bigger_n = np.empty(2 * used, np.int64)
-        bigger_v[:used] = pool_v
-        bigger_n[:used] = pool_next
-        pool_v, pool_next = bigger_v, bigger_n
+    """Append voxel v to helper h's candidate list (a linked list in a pool the caller keeps large
+    enough: no reallocation here, which keeps the hot loops free of array reassignments)."""
     pool_v[used] = v
     pool_next[used] = head[h]
     head[h] = used
-    return pool_v, pool_next, used + 1
+    return used + 1
+
+
+@nb.njit(cache=True)
+def _grow(pool_v, pool_next, used, need):
+    """Copies of the pool with room for at least ``need`` entries."""
+    cap = max(need, 2 * pool_v.shape[0])
+    bigger_v = np.empty(cap, np.int64)
+    bigger_n = np.empty(cap, np.int64)
+    bigger_v[:used] = pool_v[:used]
+    bigger_n[:used] = pool_next[:used]
+    return bigger_v, bigger_n
 
 
 @nb.njit(cache=True, inline="always")
@@ -239,14 +265,14 @@ def _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next, head, used, boun
         if g >= 0 and om == g:
             foreign[m] += 1
             if foreign[m] == 1:
-                pool_v, pool_next, used = _push(pool_v, pool_next, head, g, m, used)
+                used = _push(pool_v, pool_next, head, g, m, used)
         elif om == h:
             foreign[m] -= 1
     owner[n] = h
     foreign[n] = f
     if f > 0:
-        pool_v, pool_next, used = _push(pool_v, pool_next, head, h, n, used)
-    return pool_v, pool_next, used
+        used = _push(pool_v, pool_next, head, h, n, used)
+    return used
 
 
 @nb.njit(cache=True, inline="always")
@@ -255,7 +281,7 @@ def _add(sums, h, sign, feat, n):
         sums[h, a] += sign * feat[n, a]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):
     """PCL ``createSupervoxelHelpers`` + ``expandSupervoxels``.
 
@@ -279,8 +305,8 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
     cent = np.zeros((nh, 9))  # PCL's helpers start with a zero centroid
     last_change = np.zeros(nh, np.int64)
     head = np.full(nh, -1, np.int64)
-    pool_v = np.empty(max(16, 4 * nv), np.int64)
-    pool_next = np.empty(max(16, 4 * nv), np.int64)
+    pool_v = np.empty(max(16, 4 * nv, 28 * nh), np.int64)  # seeding pushes at most 27 per seed
+    pool_next = np.empty(pool_v.shape[0], np.int64)
     used = 0
     stamp = np.full(nv, -1, np.int64)
     cand = np.empty(nv + 1, np.int64)
@@ -294,8 +320,7 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
         g = owner[n]
         if g >= 0:
             zombie[g] = n  # g keeps n in its leaf set (and sums) although h owns it now
-        pool_v, pool_next, used = _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next, head, used,
-                                        bound)
+        used = _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next, head, used, bound)
         size[h] += 1
         _add(sums, h, 1.0, feat, n)
 
@@ -321,6 +346,10 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
             if zombie[h] >= 0 and stamp[zombie[h]] != turn:
                 cand[m_c] = zombie[h]
                 m_c += 1
+            # room for this turn: each steal (at most one per voxel) pushes at most 27 entries
+            need = used + 27 * min(26 * m_c, nv) + m_c + 1
+            if need > pool_v.shape[0]:
+                pool_v, pool_next = _grow(pool_v, pool_next, used, need)
             for j in range(m_c):
                 v = cand[j]
                 own = owner[v] == h  # False for the zombie: no cached bound
@@ -346,8 +375,7 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                     slack = -np.inf
                     dist[n] = d
                     g = owner[n]
-                    pool_v, pool_next, used = _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next,
-                                                    head, used, bound)
+                    used = _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next, head, used, bound)
                     if g >= 0:
                         size[g] -= 1
                         last_change[g] = it
@@ -364,7 +392,7 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
             for j in range(m_c):  # survivors stay candidates
                 v = cand[j]
                 if owner[v] == h and foreign[v] > 0:
-                    pool_v, pool_next, used = _push(pool_v, pool_next, head, h, v, used)
+                    used = _push(pool_v, pool_next, head, h, v, used)
         # PCL updateCentroid for the helpers whose leaves changed; empty ones are deleted
         for h in range(nh):
             if not alive[h] or (it >= 2 and last_change[h] != it):
@@ -382,8 +410,12 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
             drift[h] += _centroid_move(prev, cent, h, wc, ws, wn, inv_seed)
         rounds = it
         if used > 8 * nv + 1024:  # compact the candidate pool
-            new_v = np.empty(max(16, 4 * nv), np.int64)
-            new_n = np.empty(max(16, 4 * nv), np.int64)
+            live = 0
+            for e in range(used):
+                v = pool_v[e]
+                live += owner[v] >= 0 and foreign[v] > 0
+            new_v = np.empty(max(16, 4 * nv, 2 * live), np.int64)
+            new_n = np.empty(new_v.shape[0], np.int64)
             u2 = 0
             for h in range(nh):
                 e = head[h]
@@ -392,7 +424,7 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                     v = pool_v[e]
                     e = pool_next[e]
                     if owner[v] == h and foreign[v] > 0:
-                        new_v, new_n, u2 = _push(new_v, new_n, head, h, v, u2)
+                        u2 = _push(new_v, new_n, head, h, v, u2)
             pool_v, pool_next, used = new_v, new_n, u2
         if not changed and it >= 2:
             break
@@ -415,6 +447,51 @@ def _label_pairs(owner, ptr, idx):
                 out[m, 1] = max(a, b)
                 m += 1
     return out[:m]
+
+
+_BITMAP_MAX_LABELS = 4096  # up to this many supervoxels the adjacency is deduplicated in a bitmap (2 MiB)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _adjacency_bitmap(labels, ptr, idx, k, extra_a, extra_b):
+    """Sorted unique label pairs (a < b) of neighbouring voxels plus the extra pairs, via a k*k bitmap."""
+    bits = np.zeros((k * k + 63) // 64, np.uint64)
+    one = np.uint64(1)
+    for v in range(labels.shape[0]):
+        a = labels[v]
+        if a < 0:
+            continue
+        for j in range(ptr[v], ptr[v + 1]):
+            b = labels[idx[j]]
+            if b > a:
+                c = a * k + b
+                bits[c >> 6] |= one << np.uint64(c & 63)
+            elif 0 <= b < a:
+                c = b * k + a
+                bits[c >> 6] |= one << np.uint64(c & 63)
+    for e in range(extra_a.shape[0]):
+        c = extra_a[e] * k + extra_b[e]
+        bits[c >> 6] |= one << np.uint64(c & 63)
+    m = 0
+    for w in range(bits.shape[0]):
+        x = bits[w]
+        while x:
+            x &= x - one
+            m += 1
+    out = np.empty((m, 2), np.int64)
+    m = 0
+    for w in range(bits.shape[0]):
+        x = bits[w]
+        b = 0
+        while x:
+            if x & one:
+                c = w * 64 + b
+                out[m, 0] = c // k
+                out[m, 1] = c % k
+                m += 1
+            x >>= one
+            b += 1
+    return out
 
 
 def supervoxel_clustering(
@@ -448,19 +525,23 @@ def supervoxel_clustering(
     remap = np.full(seeds.shape[0] + 1, -1, np.int64)
     remap[alive_idx] = np.arange(alive_idx.shape[0])
     voxel_labels = remap[owner]  # owner -1 -> remap[-1] = -1 (last slot)
-    point_labels = np.full(grid.point_voxel.shape[0], -1, np.int64)
-    ok = grid.point_voxel >= 0
-    point_labels[ok] = voxel_labels[grid.point_voxel[ok]]
-    pairs = _label_pairs(voxel_labels, grid.nbr_ptr, grid.nbr_idx)
+    point_labels = np.append(voxel_labels, -1)[grid.point_voxel]  # point_voxel -1 -> -1
+    extra_a, extra_b = [], []
     for h in np.flatnonzero((zombie >= 0) & alive):  # PCL also scans a duplicated seed's neighbours
         z = zombie[h]
         nb_lab = voxel_labels[grid.nbr_idx[grid.nbr_ptr[z]:grid.nbr_ptr[z + 1]]]
         nb_lab = nb_lab[(nb_lab >= 0) & (nb_lab != remap[h])]
-        extra = np.stack([np.minimum(nb_lab, remap[h]), np.maximum(nb_lab, remap[h])], axis=1)
-        pairs = np.concatenate([pairs, extra])
+        extra_a.append(np.minimum(nb_lab, remap[h]))
+        extra_b.append(np.maximum(nb_lab, remap[h]))
+    ea = np.concatenate(extra_a) if extra_a else np.zeros(0, np.int64)
+    eb = np.concatenate(extra_b) if extra_b else np.zeros(0, np.int64)
     kk = max(int(alive_idx.shape[0]), 1)
-    codes = np.unique(pairs[:, 0] * kk + pairs[:, 1])
-    adjacency = np.stack([codes // kk, codes % kk], axis=1)
+    if kk <= _BITMAP_MAX_LABELS:
+        adjacency = _adjacency_bitmap(voxel_labels, grid.nbr_ptr, grid.nbr_idx, kk, ea, eb)
+    else:
+        pairs = np.concatenate([_label_pairs(voxel_labels, grid.nbr_ptr, grid.nbr_idx), np.stack([ea, eb], 1)])
+        codes = np.unique(pairs[:, 0] * kk + pairs[:, 1])
+        adjacency = np.stack([codes // kk, codes % kk], axis=1)
     t5 = time.perf_counter()
     return VCCSResult(
         grid=grid, normals=normals, voxel_labels=voxel_labels, point_labels=point_labels,

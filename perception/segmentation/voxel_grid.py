@@ -50,17 +50,25 @@ def _octree_min(lo: np.ndarray, hi: np.ndarray, res: float) -> np.ndarray:
     return np.where(over > _FLT_EPS, lo - over, lo)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
+def _spread3(k: np.int64) -> np.int64:
+    """Bits 0..20 of k moved to bits 0, 3, 6, ..., 60."""
+    x = k & 0x1FFFFF
+    x = (x | (x << 32)) & 0x1F00000000FFFF
+    x = (x | (x << 16)) & 0x1F0000FF0000FF
+    x = (x | (x << 8)) & 0x100F00F00F00F00F
+    x = (x | (x << 4)) & 0x10C30C30C30C30C3
+    x = (x | (x << 2)) & 0x1249249249249249
+    return x
+
+
+@nb.njit(cache=True, inline="always")
 def _morton(kx: np.int64, ky: np.int64, kz: np.int64) -> np.int64:
-    m = np.int64(0)
-    for b in range(21):
-        m |= ((kx >> b) & 1) << (3 * b + 2)
-        m |= ((ky >> b) & 1) << (3 * b + 1)
-        m |= ((kz >> b) & 1) << (3 * b)
-    return m
+    """Depth-first octree order of a key (x the most significant bit of each level)."""
+    return (_spread3(kx) << 2) | (_spread3(ky) << 1) | _spread3(kz)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _grid_coords(pts: np.ndarray, transform: bool):
     """Grid-space coordinates (float32, as PCL's transform), validity and their bounding box."""
     n = pts.shape[0]
@@ -86,6 +94,25 @@ def _grid_coords(pts: np.ndarray, transform: bool):
     return g, valid, lo, hi
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _bbox(pts: np.ndarray):
+    """Validity (all coordinates finite) and bounding box of float32 points (no transform)."""
+    n = pts.shape[0]
+    valid = np.zeros(n, np.bool_)
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    l0, l1, l2, h0, h1, h2 = np.inf, np.inf, np.inf, -np.inf, -np.inf, -np.inf
+    for i in range(n):
+        x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            continue
+        valid[i] = True
+        l0, l1, l2 = min(l0, x), min(l1, y), min(l2, z)
+        h0, h1, h2 = max(h0, x), max(h1, y), max(h2, z)
+    lo[0], lo[1], lo[2], hi[0], hi[1], hi[2] = l0, l1, l2, h0, h1, h2
+    return valid, lo, hi
+
+
 @nb.njit(cache=True)
 def _hash_slot(table_keys: np.ndarray, code: np.int64) -> np.int64:
     mask = table_keys.shape[0] - 1
@@ -95,14 +122,30 @@ def _hash_slot(table_keys: np.ndarray, code: np.int64) -> np.int64:
     return h
 
 
-@nb.njit(cache=True)
-def _assign_voxels(g, valid, origin, res, dims):
-    """Voxel id (first-seen order) of each point via a hash of its linear grid code; the codes."""
+@nb.njit(cache=True, error_model="numpy")
+def _point_codes(g, valid, origin, res, dims):
+    """Linear code of each point's voxel key (-1 for invalid points)."""
     n = g.shape[0]
     ny, nz = dims[1] + 2, dims[2] + 2
-    size = 1024
-    while size < n // 2:
-        size *= 2
+    o0, o1, o2 = origin[0], origin[1], origin[2]
+    out = np.empty(n, np.int64)
+    for i in range(n):
+        if valid[i]:
+            kx = np.int64((g[i, 0] - o0) / res)
+            ky = np.int64((g[i, 1] - o1) / res)
+            kz = np.int64((g[i, 2] - o2) / res)
+            out[i] = ((kx + 1) * ny + (ky + 1)) * nz + (kz + 1)
+        else:
+            out[i] = -1
+    return out
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _hash_voxels(pc, size):
+    """Voxel id (first-seen order) of each point code via an open-addressing table of ``size`` slots
+    (a power of two); ok is False when the table would pass half full (the caller retries bigger).
+    Kept apart from ``_point_codes``: the fused loop compiles to slower code."""
+    n = pc.shape[0]
     table_keys = np.full(size, -1, np.int64)
     table_vals = np.empty(size, np.int64)
     first = np.full(n, -1, np.int64)
@@ -110,41 +153,30 @@ def _assign_voxels(g, valid, origin, res, dims):
     last_code = np.int64(-1)
     last_id = -1
     for i in range(n):
-        if not valid[i]:
+        c = pc[i]
+        if c < 0:
             continue
-        kx = np.int64((g[i, 0] - origin[0]) / res)
-        ky = np.int64((g[i, 1] - origin[1]) / res)
-        kz = np.int64((g[i, 2] - origin[2]) / res)
-        c = ((kx + 1) * ny + (ky + 1)) * nz + (kz + 1)
         if c != last_code:
             h = _hash_slot(table_keys, c)
             if table_keys[h] == -1:
+                if 2 * (nv + 1) > size:
+                    return first, np.zeros(0, np.int64), False
                 table_keys[h] = c
                 table_vals[h] = nv
                 last_id = nv
                 nv += 1
-                if 2 * nv > size:  # keep the load factor below 1/2
-                    old_k, old_v = table_keys, table_vals
-                    size *= 2
-                    table_keys = np.full(size, -1, np.int64)
-                    table_vals = np.empty(size, np.int64)
-                    for u in range(old_k.shape[0]):
-                        if old_k[u] != -1:
-                            hu = _hash_slot(table_keys, old_k[u])
-                            table_keys[hu] = old_k[u]
-                            table_vals[hu] = old_v[u]
             else:
                 last_id = table_vals[h]
             last_code = c
         first[i] = last_id
     codes = np.empty(nv, np.int64)
-    for u in range(table_keys.shape[0]):
+    for u in range(size):
         if table_keys[u] != -1:
             codes[table_vals[u]] = table_keys[u]
-    return first, codes
+    return first, codes, True
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _neighbour_pairs(codes, lin, dims):
     """Merge-join of the sorted linear codes with themselves shifted by each of 13 offsets."""
     ny, nz = dims[1] + 2, dims[2] + 2
@@ -185,12 +217,13 @@ def _neighbour_pairs(codes, lin, dims):
     return pairs_a[:m], pairs_b[:m], deg, keys, mort
 
 
-@nb.njit(cache=True)
-def _finish_grid(order, first, pts, cols, pairs_a, pairs_b, deg, keys):
-    """Put voxels in depth-first (Morton) order, average their points (in point order) and build the
-    neighbour CSR (self first)."""
+@nb.njit(cache=True, error_model="numpy")
+def _grid_csr(order, pairs_a, pairs_b, deg):
+    """Rank of each voxel in depth-first (Morton) order and the neighbour CSR in that order (self first).
+
+    Kept apart from ``_grid_means``: fused into one kernel both loops compile to slower code.
+    """
     nv = order.shape[0]
-    n = first.shape[0]
     m = pairs_a.shape[0]
     rank = np.empty(nv, np.int64)
     for r in range(nv):
@@ -212,10 +245,19 @@ def _finish_grid(order, first, pts, cols, pairs_a, pairs_b, deg, keys):
         fill[a] += 1
         idx[fill[b]] = a
         fill[b] += 1
+    return rank, ptr, idx
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _grid_means(rank, first, pts, cols, keys):
+    """Voxel means of the points (summed in point order), counts, keys in rank order; ``first`` (voxel
+    id per point) is overwritten with the voxel rank (point -> voxel) and returned."""
+    nv = rank.shape[0]
+    n = first.shape[0]
     xyz = np.zeros((nv, 3))
     rgb = np.zeros((nv, 3))
     counts = np.zeros(nv, np.int64)
-    point_voxel = np.full(n, -1, np.int64)
+    point_voxel = first
     for i in range(n):
         if first[i] >= 0:
             r = rank[first[i]]
@@ -231,7 +273,7 @@ def _finish_grid(order, first, pts, cols, pairs_a, pairs_b, deg, keys):
             xyz[r, d] /= counts[r]
             rgb[r, d] /= counts[r]
             okeys[r, d] = keys[v, d]
-    return point_voxel, xyz, rgb, counts, okeys, ptr, idx
+    return point_voxel, xyz, rgb, counts, okeys
 
 
 def voxelize(
@@ -241,7 +283,11 @@ def voxelize(
     p32 = np.ascontiguousarray(points, dtype=np.float32)
     res = float(np.float32(resolution))
     n = p32.shape[0]
-    g, valid, lo, hi = _grid_coords(p32, bool(single_camera_transform))
+    if single_camera_transform:
+        g, valid, lo, hi = _grid_coords(p32, True)
+    else:
+        g = p32
+        valid, lo, hi = _bbox(p32)
     if not valid.any():
         e3 = np.zeros((0, 3))
         return VoxelGrid(e3, e3.copy(), np.zeros((0, 3), np.int64), np.full(n, -1, np.int64),
@@ -250,11 +296,19 @@ def voxelize(
     dims = np.floor((hi - origin) / res).astype(np.int64) + 1
     if dims.max() >= (1 << 21) or np.prod(dims.astype(float) + 2) >= 2.0**62:
         raise ValueError(f"voxel_resolution={resolution} gives too many voxels along an axis: {dims}")
-    first, codes = _assign_voxels(g, valid, origin, res, dims)
+    size = 1024
+    while size < n // 2:
+        size *= 2
+    pc = _point_codes(g, valid, origin, res, dims)
+    first, codes, ok = _hash_voxels(pc, size)
+    while not ok:
+        size *= 4
+        first, codes, ok = _hash_voxels(pc, size)
     lin = np.argsort(codes)  # numpy's sort is several times faster than numba's
     pa, pb, deg, keys, mort = _neighbour_pairs(codes, lin, dims)
-    point_voxel, xyz, rgb, cnt, keys, ptr, idx = _finish_grid(
-        np.argsort(mort), first, p32, np.ascontiguousarray(colors255, dtype=np.float32), pa, pb, deg, keys)
+    rank, ptr, idx = _grid_csr(np.argsort(mort), pa, pb, deg)
+    point_voxel, xyz, rgb, cnt, keys = _grid_means(rank, first, p32,
+                                                   np.ascontiguousarray(colors255, dtype=np.float32), keys)
     return VoxelGrid(xyz, rgb, keys, point_voxel, cnt, ptr, idx)
 
 
@@ -308,7 +362,7 @@ def _eig_small(a00, a01, a02, a11, a12, a22):
         best, nx, ny, nz = lb, bx, by, bz
     else:
         best, nx, ny, nz = lc, cx, cy, cz
-    if best > 1e-12:
+    if best > 0.0:
         return r0 * scale, nx / best, ny / best, nz / best
     return r0 * scale, np.nan, np.nan, np.nan
 
@@ -354,7 +408,7 @@ def plane_normal(n: float, s1: np.ndarray, s2: np.ndarray, centroid: np.ndarray,
     return curv
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _normals_kernel(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, viewpoint: np.ndarray):
     nv = xyz.shape[0]
     rx, ry, rz = (xyz[0, 0], xyz[0, 1], xyz[0, 2]) if nv > 0 else (0.0, 0.0, 0.0)
@@ -365,23 +419,49 @@ def _normals_kernel(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, viewpoint
         own[v, 0], own[v, 1], own[v, 2], own[v, 3] = 1.0, x, y, z
         own[v, 4], own[v, 5], own[v, 6] = x * x, x * y, x * z
         own[v, 7], own[v, 8], own[v, 9] = y * y, y * z, z * z
-    nsum = np.zeros((nv, 10))
+    # sums in scalars (registers), in the same order as element-wise accumulation in memory
+    nsum = np.empty((nv, 10))
     for v in range(nv):
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = 0.0
         for j in range(ptr[v], ptr[v + 1]):
-            for k in range(10):
-                nsum[v, k] += own[idx[j], k]
+            n = idx[j]
+            a0 += own[n, 0]
+            a1 += own[n, 1]
+            a2 += own[n, 2]
+            a3 += own[n, 3]
+            a4 += own[n, 4]
+            a5 += own[n, 5]
+            a6 += own[n, 6]
+            a7 += own[n, 7]
+            a8 += own[n, 8]
+            a9 += own[n, 9]
+        nsum[v, 0], nsum[v, 1], nsum[v, 2], nsum[v, 3], nsum[v, 4] = a0, a1, a2, a3, a4
+        nsum[v, 5], nsum[v, 6], nsum[v, 7], nsum[v, 8], nsum[v, 9] = a5, a6, a7, a8, a9
     normals = np.empty((nv, 3))
     curv = np.empty(nv)
     tot = np.empty(10)
     vx, vy, vz = viewpoint[0] - rx, viewpoint[1] - ry, viewpoint[2] - rz
     for v in range(nv):
-        # indices = [v] + for each neighbour n: [n] + neighbours(n)
-        for k in range(10):  # the neighbours' own terms sum to nsum[v] (v is its own neighbour)
-            tot[k] = own[v, k] + nsum[v, k]
+        # indices = [v] + for each neighbour n: [n] + neighbours(n); the neighbours' own terms sum to
+        # nsum[v] (v is its own neighbour)
+        a0, a1, a2, a3, a4 = own[v, 0] + nsum[v, 0], own[v, 1] + nsum[v, 1], own[v, 2] + nsum[v, 2], \
+            own[v, 3] + nsum[v, 3], own[v, 4] + nsum[v, 4]
+        a5, a6, a7, a8, a9 = own[v, 5] + nsum[v, 5], own[v, 6] + nsum[v, 6], own[v, 7] + nsum[v, 7], \
+            own[v, 8] + nsum[v, 8], own[v, 9] + nsum[v, 9]
         for j in range(ptr[v], ptr[v + 1]):
             n = idx[j]
-            for k in range(10):
-                tot[k] += nsum[n, k]
+            a0 += nsum[n, 0]
+            a1 += nsum[n, 1]
+            a2 += nsum[n, 2]
+            a3 += nsum[n, 3]
+            a4 += nsum[n, 4]
+            a5 += nsum[n, 5]
+            a6 += nsum[n, 6]
+            a7 += nsum[n, 7]
+            a8 += nsum[n, 8]
+            a9 += nsum[n, 9]
+        tot[0], tot[1], tot[2], tot[3], tot[4] = a0, a1, a2, a3, a4
+        tot[5], tot[6], tot[7], tot[8], tot[9] = a5, a6, a7, a8, a9
         nx, ny, nz, c = _normal_from_moments(tot[0], tot[1:], own[v, 1], own[v, 2], own[v, 3], vx, vy, vz)
         normals[v, 0], normals[v, 1], normals[v, 2] = nx, ny, nz
         curv[v] = c

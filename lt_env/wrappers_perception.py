@@ -1,0 +1,174 @@
+"""Perception in the loop: per-camera segments and VFH re-identification added to the observation.
+
+:class:`PerceptionObservation` runs :mod:`perception.pipeline` on each enabled camera's RGB-D frame and
+matches the frame's segments against every segment seen before in the episode (a store that grows by
+each processed frame; cleared on reset). Ground truth is not used.
+
+Cost: the pipeline runs on the CPU in the env's process. On a 640x480 D435 frame of a rack (about
+300k points) one camera takes roughly 1-2 s (supervoxel segmentation about 1 s, normals + VFH about
+0.3-0.5 s, matching a few ms up to 10^4 stored segments) on one core of the development machine, i.e.
+some 50x slower than the env's 30 Hz control rate: use ``every`` to run it on every n-th step only
+(between runs the last result is repeated), a smaller camera resolution, or a nearer ``max_depth``.
+The store adds 308 float32 (1.2 kB) per segment; ``max_stored`` caps it (oldest dropped first).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from perception.matching import VFHIndex
+from perception.pipeline import FrameSegments, PipelineConfig, label_image, match_segments, process_frame
+from perception.segmentation import SupervoxelSegmenter
+
+__all__ = ["PerceptionObservation", "TUNED_SEGMENTER_PARAMS"]
+
+# Segmentation parameters chosen for this world (see scripts/reference_experiment.py).
+TUNED_SEGMENTER_PARAMS = {"seed_resolution": 0.2, "threshold": 0.1}
+_DEFAULT_CONFIG = PipelineConfig(min_segment_points=2000, max_depth=4.0, mutual=True, size_component=True,
+                                 normal_k=20, descriptor_leaf=0.01)
+_ID_MAX = np.iinfo(np.int64).max
+
+
+def _planar(x: float, y: float, yaw: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    T[:2, 3] = x, y
+    return T
+
+
+class PerceptionObservation(gym.Wrapper):
+    """Adds ``segments_<cam>``, ``matches_<cam>``, ``match_distance_<cam>`` and ``segment_ids_<cam>``.
+
+    Per camera: ``segments_<cam>`` int32 (H, W), the frame's segment index per pixel (0..M-1, -1 none);
+    ``segment_ids_<cam>`` int64 (max_segments,), the store id given to segment i (-1 padding);
+    ``matches_<cam>`` int64 (max_segments,), the store id of segment i's accepted match among earlier
+    segments (-1: none); ``match_distance_<cam>`` float32 (max_segments,), its best chi-square distance
+    (inf: no candidate). Beyond ``max_segments`` segments only the largest are kept (the others -1).
+    ``info["perception"][cam]`` holds the k nearest store ids and distances. With ``config.gate_radius`` > 0
+    candidates are gated by position using the odometry pose (``odom`` observation) and the camera mount.
+    """
+
+    def __init__(self, env: gym.Env, segmenter: Any | None = None, config: PipelineConfig | None = None,
+                 cameras: tuple[str, ...] | None = None, every: int = 1, max_segments: int = 128,
+                 max_stored: int = 100_000):
+        super().__init__(env)
+        base = env.unwrapped
+        enabled = tuple(getattr(base, "cameras", {}))
+        self.cameras = tuple(enabled if cameras is None else cameras)
+        for cam in self.cameras:
+            if cam not in enabled:
+                raise ValueError(f"cameras: {cam!r} is not an enabled camera of the env (enabled: {list(enabled)})")
+        if not self.cameras:
+            raise ValueError("cameras: the env has no enabled camera to run perception on")
+        for name, v, lo in (("every", every, 1), ("max_segments", max_segments, 1), ("max_stored", max_stored, 1)):
+            if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < lo:
+                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+        if segmenter is not None and not hasattr(segmenter, "segment"):
+            raise ValueError(f"segmenter must have a segment(points, colors) method, got {segmenter!r}")
+        self.segmenter = segmenter if segmenter is not None else SupervoxelSegmenter(**TUNED_SEGMENTER_PARAMS)
+        self.config = config if config is not None else _DEFAULT_CONFIG
+        if not isinstance(self.config, PipelineConfig):
+            raise ValueError(f"config must be a PipelineConfig, got {type(self.config).__name__}")
+        self.every, self.max_segments, self.max_stored = int(every), int(max_segments), int(max_stored)
+        new = dict(env.observation_space.spaces)
+        for cam in self.cameras:
+            h, w = env.observation_space[f"depth_{cam}"].shape
+            n = self.max_segments
+            new[f"segments_{cam}"] = spaces.Box(-1, np.iinfo(np.int32).max, (h, w), np.int32)
+            new[f"segment_ids_{cam}"] = spaces.Box(-1, _ID_MAX, (n,), np.int64)
+            new[f"matches_{cam}"] = spaces.Box(-1, _ID_MAX, (n,), np.int64)
+            new[f"match_distance_{cam}"] = spaces.Box(0.0, np.inf, (n,), np.float32)
+        self.observation_space = spaces.Dict(new)
+        self._clear()
+
+    def _clear(self) -> None:
+        self._desc = np.zeros((0, 308), np.float32)
+        self._ids = np.zeros(0, np.int64)
+        self._xyz = np.zeros((0, 3))
+        self._next_id = 0
+        self._steps = 0
+        self._last: dict[str, np.ndarray] = {}
+        self._last_info: dict[str, dict] = {}
+
+    @property
+    def stored(self) -> int:
+        """Segments in the store."""
+        return int(self._ids.size)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._clear()
+        return self._augment(obs, info, force=True)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._steps += 1
+        obs, info = self._augment(obs, info, force=False)
+        return obs, reward, terminated, truncated, info
+
+    def _camera_pose(self, cam: str, odom: np.ndarray | None) -> np.ndarray | None:
+        if odom is None:
+            return None
+        T_base = self.env.unwrapped.camera_info(cam)["T_base_optical"]
+        return _planar(float(odom[0]), float(odom[1]), float(odom[2])) @ T_base
+
+    def _augment(self, obs: dict, info: dict, force: bool) -> tuple[dict, dict]:
+        if force or self._steps % self.every == 0:
+            self._run(obs)
+        out = dict(obs)
+        out.update(self._last)
+        info = dict(info)
+        info["perception"] = self._last_info
+        return out, info
+
+    def _run(self, obs: dict) -> None:
+        frames: list[tuple[str, FrameSegments]] = []
+        odom = obs.get("odom")
+        for cam in self.cameras:
+            K = self.env.unwrapped.camera_info(cam)["K"]
+            frames.append((cam, process_frame(obs[f"rgb_{cam}"], obs[f"depth_{cam}"], K, self.segmenter,
+                                              self.config, self._camera_pose(cam, odom))))
+        index = VFHIndex(self._desc, self._ids) if self._ids.size and self.config.gate_radius == 0 else None
+        new_desc, new_ids, new_xyz = [], [], []
+        for cam, fr in frames:
+            m = len(fr)
+            gids = np.arange(self._next_id, self._next_id + m, dtype=np.int64)
+            self._next_id += m
+            if self._ids.size and m:
+                stored = (self._desc, self._ids, self._xyz) if self.config.gate_radius > 0 else (self._desc, self._ids)
+                res = match_segments(fr, stored, self.config, index)
+                best, near, dist = res.best, res.neighbours, res.distances
+            else:
+                best = np.full(m, -1, np.int64)
+                near = np.full((m, self.config.k), -1, np.int64)
+                dist = np.full((m, self.config.k), np.inf)
+            keep = np.argsort(-fr.sizes, kind="stable")[: self.max_segments]
+            n = self.max_segments
+            ids_vec, match_vec = np.full(n, -1, np.int64), np.full(n, -1, np.int64)
+            dist_vec = np.full(n, np.inf, np.float32)
+            keep.sort()
+            ids_vec[: keep.size] = gids[keep]
+            match_vec[: keep.size] = best[keep]
+            dist_vec[: keep.size] = dist[keep, 0] if m else []
+            h, w = obs[f"depth_{cam}"].shape
+            img = label_image(fr, (h, w))
+            if keep.size < m:  # renumber the kept segments 0..n-1, the others -> -1
+                lut = np.full(m + 1, -1, np.int32)
+                lut[keep] = np.arange(keep.size, dtype=np.int32)
+                img = lut[img]  # index -1 -> the last entry, -1
+            self._last[f"segments_{cam}"] = img
+            self._last[f"segment_ids_{cam}"] = ids_vec
+            self._last[f"matches_{cam}"] = match_vec
+            self._last[f"match_distance_{cam}"] = dist_vec
+            self._last_info[cam] = {"segment_ids": gids, "neighbours": near, "distances": dist, "best": best,
+                                    "sizes": fr.sizes}
+            new_desc.append(fr.descriptors)
+            new_ids.append(gids)
+            new_xyz.append(fr.centroids_world() if fr.pose is not None else np.full((m, 3), np.nan))
+        self._desc = np.concatenate([self._desc, *new_desc])[-self.max_stored:]
+        self._ids = np.concatenate([self._ids, *new_ids])[-self.max_stored:]
+        self._xyz = np.concatenate([self._xyz, *new_xyz])[-self.max_stored:]

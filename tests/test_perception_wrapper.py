@@ -1,0 +1,78 @@
+"""lt_env.wrappers_perception.PerceptionObservation on a small-resolution env."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import lt_env  # noqa: F401
+from lt_env.wrappers_perception import PerceptionObservation
+from perception.pipeline import PipelineConfig
+from perception.segmentation import SupervoxelSegmenter
+
+POSE = {"robot_pose": (-8.0, -3.2, np.pi / 2)}  # facing a rack across the aisle
+CFG = PipelineConfig(min_segment_points=30, max_depth=4.0, size_component=True, normal_k=10, threshold=1e9,
+                     mutual=False)
+
+
+@pytest.fixture(scope="module")
+def env():
+    base = gym.make("LTWarehouse-v0", width=160, height=120, cameras=["top"], depth_noise=False)
+    wrapped = PerceptionObservation(base, SupervoxelSegmenter(seed_resolution=0.2, threshold=0.1), CFG,
+                                    every=2, max_segments=64)
+    yield wrapped
+    wrapped.close()
+
+
+def test_observation_keys_shapes_and_space(env):
+    obs, info = env.reset(seed=0, options=POSE)
+    for key in ("segments_top", "segment_ids_top", "matches_top", "match_distance_top"):
+        assert key in obs and key in env.observation_space.spaces
+        assert obs[key].shape == env.observation_space[key].shape
+        assert obs[key].dtype == env.observation_space[key].dtype
+    seg = obs["segments_top"]
+    n = int(seg.max()) + 1
+    assert n >= 3  # a rack view splits into several segments
+    assert np.all(obs["segment_ids_top"][:n] == np.arange(n))  # first frame: ids 0..n-1
+    assert np.all(obs["segment_ids_top"][n:] == -1)
+    assert np.all(obs["matches_top"] == -1)  # nothing stored before the first frame
+    assert env.stored == n
+    assert "perception" in info and "top" in info["perception"]
+
+
+def test_second_frame_matches_earlier_segments_and_every_repeats(env):
+    obs0, _ = env.reset(seed=0, options=POSE)
+    n0 = env.stored
+    obs1, *_ = env.step(np.zeros(3))  # step 1: every=2, so the last result is repeated
+    assert env.stored == n0
+    np.testing.assert_array_equal(obs1["segments_top"], obs0["segments_top"])
+    obs2, _, _, _, info = env.step(np.zeros(3))  # step 2: a new frame of the same (still) view
+    m = int(obs2["segments_top"].max()) + 1
+    assert env.stored == n0 + m
+    ids = obs2["segment_ids_top"][:m]
+    assert np.all(ids >= n0)
+    matched = obs2["matches_top"][:m]
+    assert np.all((matched >= 0) & (matched < n0))  # threshold off: every segment matches an earlier one
+    # the robot (nearly) stands still: the best matches are far nearer than the typical pair
+    near = info["perception"]["top"]["distances"]
+    print(np.round(near[:, 0]), np.round(near[:, -1]))
+    assert np.median(obs2["match_distance_top"][:m]) < 0.5 * np.median(near[:, -1])
+    assert info["perception"]["top"]["neighbours"].shape == (m, CFG.k)
+    env.reset(seed=0, options=POSE)  # reset clears the store
+    assert env.stored == n0
+
+
+def test_bad_arguments():
+    base = gym.make("LTWarehouse-v0", width=32, height=24, cameras=["top"], depth_noise=False)
+    try:
+        with pytest.raises(ValueError, match="cameras"):
+            PerceptionObservation(base, cameras=("bottom",))
+        with pytest.raises(ValueError, match="every"):
+            PerceptionObservation(base, every=0)
+        with pytest.raises(ValueError, match="segmenter"):
+            PerceptionObservation(base, segmenter=object())
+        with pytest.raises(ValueError, match="config"):
+            PerceptionObservation(base, config={"k": 6})
+    finally:
+        base.close()

@@ -1,0 +1,185 @@
+"""perception.pipeline: frame -> cloud -> segments -> VFH -> matches, on synthetic frames."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from perception.matching import VFHIndex, brute_force_query, chi_square
+from perception.pipeline import (
+    FrameSegments,
+    PipelineConfig,
+    describe_segments,
+    frame_to_cloud,
+    label_image,
+    match_segments,
+    process_frame,
+    segment_cloud,
+)
+from perception.pointcloud import PointCloud
+from perception.segmentation.synthetic import D435_K, shelf_scene
+from perception.vfh import N_BINS, compute_vfh
+
+
+class LabelSegmenter:
+    """A test segmenter that returns given labels (so the pipeline's own steps are checked exactly)."""
+
+    def __init__(self, labels: np.ndarray):
+        self.labels = labels
+
+    def segment(self, points, colors):
+        return self.labels
+
+
+def _frame(stride: int = 4):
+    pts, cols, lab = shelf_scene(np.random.default_rng(0))
+    depth = np.nan_to_num(pts[:, 2].reshape(480, 640), nan=0.0).astype(np.float32)[::stride, ::stride]
+    rgb = np.ascontiguousarray(cols.reshape(480, 640, 3)[::stride, ::stride])
+    K = D435_K.copy()
+    K[:2] /= stride
+    return rgb, np.ascontiguousarray(depth), K, lab.reshape(480, 640)[::stride, ::stride]
+
+
+def _gt_segmenter(cloud: PointCloud, inst: np.ndarray) -> LabelSegmenter:
+    return LabelSegmenter(inst[cloud.pixels[:, 1], cloud.pixels[:, 0]].astype(np.int64))
+
+
+def test_config_rejects_bad_values():
+    with pytest.raises(ValueError, match="max_depth"):
+        PipelineConfig(max_depth=0.0)
+    with pytest.raises(ValueError, match="min_segment_points"):
+        PipelineConfig(min_segment_points=2)
+    with pytest.raises(ValueError, match="normal_k"):
+        PipelineConfig(normal_k=1)
+    with pytest.raises(ValueError, match="k must"):
+        PipelineConfig(k=0)
+    with pytest.raises(ValueError, match="gate_radius"):
+        PipelineConfig(gate_radius=-1.0)
+    with pytest.raises(ValueError, match="mutual"):
+        PipelineConfig(mutual=1)
+
+
+def test_frame_to_cloud_applies_the_cutoff():
+    rgb, depth, K, _ = _frame()
+    cloud = frame_to_cloud(rgb, depth, K, PipelineConfig(max_depth=3.0))
+    assert len(cloud) > 0 and cloud.points[:, 2].max() <= 3.0
+    assert len(cloud) < np.count_nonzero(depth > 0)
+
+
+def test_segment_cloud_drops_small_segments_and_compacts():
+    cloud = PointCloud(np.random.default_rng(0).normal(size=(10, 3)), np.zeros((10, 3), np.uint8),
+                       np.zeros((10, 2), np.int32))
+    labels = segment_cloud(cloud, LabelSegmenter(np.array([7, 7, 7, 7, 3, 3, -1, 9, 9, 9])), 3)
+    np.testing.assert_array_equal(labels, [0, 0, 0, 0, -1, -1, -1, 1, 1, 1])
+    with pytest.raises(ValueError, match="segmenter returned"):
+        segment_cloud(cloud, LabelSegmenter(np.zeros(3, np.int64)))
+    with pytest.raises(ValueError, match="segment"):
+        segment_cloud(cloud, object())
+
+
+def test_describe_segments_equals_vfh_of_each_segment_without_grid():
+    rng = np.random.default_rng(1)
+    pts = np.r_[rng.uniform([0, 0, 2], [0.3, 0.3, 2.0], (200, 3)), rng.uniform([1, 0, 3], [1.2, 0.4, 3.0], (300, 3))]
+    pts[:200, 2] += pts[:200, 0] * 0.5  # a slanted plane and a flat one
+    cloud = PointCloud(pts, np.zeros((500, 3), np.uint8), np.zeros((500, 2), np.int32))
+    labels = np.r_[np.zeros(200, np.int64), np.full(300, 4)]
+    cfg = PipelineConfig(descriptor_leaf=0.0, normal_k=10)
+    ids, desc, sizes, cen = describe_segments(cloud, labels, cfg)
+    np.testing.assert_array_equal(ids, [0, 4])
+    np.testing.assert_array_equal(sizes, [200, 300])
+    np.testing.assert_allclose(cen[1], pts[200:].mean(axis=0))
+    assert desc.shape == (2, N_BINS) and desc.dtype == np.float32
+    # each segment alone gives the same descriptor: normals never use the other segment's points
+    for j, sl in enumerate((slice(0, 200), slice(200, 500))):
+        sub = PointCloud(pts[sl], np.zeros((pts[sl].shape[0], 3), np.uint8), np.zeros((pts[sl].shape[0], 2), np.int32))
+        _, d1, _, _ = describe_segments(sub, np.zeros(pts[sl].shape[0], np.int64), cfg)
+        np.testing.assert_allclose(desc[j], d1[0], atol=1e-4)
+    # the flat plane's normals face the camera: all viewpoint mass in one high bin region
+    from perception.pipeline import _segment_normals
+
+    n = _segment_normals(pts[200:], np.zeros(300, np.int64), 10)
+    assert np.all(n[:, 2] < -0.99)
+    ref = compute_vfh(pts[200:], n, np.zeros(3))
+    np.testing.assert_allclose(desc[1], ref, atol=1e-4)
+
+
+def test_describe_segments_handles_empty_and_tiny_segments():
+    empty = PointCloud.empty()
+    ids, desc, sizes, cen = describe_segments(empty, np.zeros(0, np.int64))
+    assert ids.size == 0 and desc.shape == (0, N_BINS) and cen.shape == (0, 3)
+    cloud = PointCloud(np.array([[0.0, 0, 1], [0.1, 0, 1]]), np.zeros((2, 3), np.uint8), np.zeros((2, 2), np.int32))
+    ids, desc, _, _ = describe_segments(cloud, np.array([0, 0]))
+    assert np.all(np.isfinite(desc))
+    with pytest.raises(ValueError, match="labels"):
+        describe_segments(cloud, np.array([0.0, 0.0]))
+
+
+def test_process_frame_with_ground_truth_segments_reidentifies_itself():
+    rgb, depth, K, inst = _frame()
+    cfg = PipelineConfig(min_segment_points=20, normal_k=10)
+    cloud = frame_to_cloud(rgb, depth, K, cfg)
+    fr = process_frame(rgb, depth, K, _gt_segmenter(cloud, inst), cfg)
+    assert isinstance(fr, FrameSegments) and len(fr) >= 5
+    img = label_image(fr, depth.shape)
+    assert img.dtype == np.int32 and img.shape == depth.shape
+    assert set(np.unique(img)) <= set(fr.segment_ids.tolist()) | {-1}
+    res = match_segments(fr, fr, cfg)
+    np.testing.assert_array_equal(res.best, fr.segment_ids)  # each segment is its own mutual best match
+    np.testing.assert_allclose(res.distances[:, 0], 0.0, atol=1e-9)
+
+
+def test_match_segments_equals_brute_force_and_applies_threshold_and_mutual():
+    rng = np.random.default_rng(2)
+    stored = rng.gamma(1.0, 1.0, (40, N_BINS)).astype(np.float32)
+    query = np.r_[stored[:5] * 1.01, rng.gamma(1.0, 1.0, (3, N_BINS))].astype(np.float32)
+    ids = np.arange(100, 140)
+    res = match_segments(query, (stored, ids), PipelineConfig(mutual=False, threshold=1e9))
+    rows, dist = brute_force_query(stored, query, 6)
+    np.testing.assert_array_equal(res.neighbours, ids[rows])
+    np.testing.assert_allclose(res.distances, dist, rtol=1e-6)
+    np.testing.assert_array_equal(res.best, ids[rows[:, 0]])
+    tight = match_segments(query, (stored, ids), PipelineConfig(mutual=False, threshold=float(dist[:5, 0].max())))
+    np.testing.assert_array_equal(tight.best[:5], ids[:5])
+    assert np.all(tight.best[5:] == -1)
+    # mutual: two queries identical to stored row 0: only the nearer (lower row on a tie) keeps it
+    q2 = np.r_[stored[:1], stored[:1] * 1.05].astype(np.float32)
+    mut = match_segments(q2, (stored, ids), PipelineConfig(mutual=True, threshold=1e9))
+    np.testing.assert_array_equal(mut.best, [100, -1])
+    index = VFHIndex(stored, ids)
+    same = match_segments(query, (stored, ids), PipelineConfig(mutual=False, threshold=1e9), index=index)
+    np.testing.assert_array_equal(same.neighbours, res.neighbours)
+    with pytest.raises(ValueError, match="index holds"):
+        match_segments(query, (stored[:3], ids[:3]), PipelineConfig(), index=index)
+    with pytest.raises(ValueError, match="shape"):
+        match_segments(query[:, :10], (stored, ids))
+
+
+def test_match_segments_gate_keeps_only_nearby_candidates():
+    rng = np.random.default_rng(3)
+    desc = rng.gamma(1.0, 1.0, (4, N_BINS)).astype(np.float32)
+    cen = np.array([[0.0, 0, 2], [1.0, 0, 2], [2.0, 0, 2], [3.0, 0, 2]])
+    empty = PointCloud.empty()
+
+    def frame(d, c, pose):
+        return FrameSegments(empty, np.zeros(0, np.int64), np.arange(len(d)), d, np.full(len(d), 10), c, pose)
+
+    pose = np.eye(4)
+    moved = np.eye(4)
+    moved[0, 3] = 1.0  # the query camera stands 1 m further along x
+    stored = frame(desc, cen, pose)
+    # query segment 0 looks exactly like stored 3 but lies (in the world) where stored 1 is
+    query = frame(desc[[3]], np.array([[0.0, 0, 2]]), moved)
+    free = match_segments(query, stored, PipelineConfig(mutual=False, threshold=1e9))
+    assert free.best[0] == 3
+    gated = match_segments(query, stored, PipelineConfig(mutual=False, threshold=1e9, gate_radius=0.3))
+    assert gated.best[0] == 1 and gated.neighbours[0, 1] == -1 and np.isinf(gated.distances[0, 1])
+    np.testing.assert_allclose(gated.distances[0, 0], chi_square(desc[[3]], desc[[1]])[0, 0])
+    tup = match_segments(query, (desc, np.arange(4), cen), PipelineConfig(mutual=True, threshold=1e9, gate_radius=0.3))
+    assert tup.best[0] == 1
+    with pytest.raises(ValueError, match="gate_radius"):
+        match_segments(desc[[3]], stored, PipelineConfig(gate_radius=0.3))
+
+
+def test_empty_query_gives_empty_result():
+    res = match_segments(np.zeros((0, N_BINS), np.float32), (np.ones((3, N_BINS), np.float32), np.arange(3)))
+    assert res.best.shape == (0,) and res.neighbours.shape == (0, 6)

@@ -1,0 +1,71 @@
+"""The scripted patrol: a lap of the default warehouse's aisles on odometry, fixes with ground truth."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import lt_env  # noqa: F401
+from lt_env.policies import WaypointPatrol
+from lt_env.scenario import load_scenario
+
+
+def lap(noise: bool, fix_every: int | None, max_steps: int = 4000):
+    e = gym.make("LTWarehouse-v0", cameras=[], odometry_noise=noise).unwrapped
+    try:
+        obs, info = e.reset(seed=0)
+        policy = WaypointPatrol.from_scenario(e.scenario)
+        collisions, path = 0, []
+        for k in range(max_steps):
+            fix = e.robot.pose2d() if fix_every and k % fix_every == 0 else None
+            obs, _, _, _, info = e.step(policy.act(obs["odom"], fix))
+            collisions += info["collision"]
+            path.append(info["ground_truth"]["robot"]["pose"][:2])
+            if policy.laps >= 1:
+                break
+        return policy, collisions, np.asarray(path)
+    finally:
+        e.close()
+
+
+def test_patrol_completes_a_lap_on_odometry_without_collisions():
+    policy, collisions, path = lap(noise=False, fix_every=None)
+    assert policy.laps == 1 and policy.fixes == 0
+    assert collisions == 0
+    spawn = load_scenario("warehouse").spawn
+    assert np.linalg.norm(path[-1] - spawn[:2]) < 0.5, "the lap ends back at the start"
+    # It went through every aisle waypoint.
+    for wp in load_scenario("warehouse").patrol:
+        assert np.min(np.linalg.norm(path - wp, axis=1)) < 0.5
+
+
+def test_patrol_with_noisy_odometry_and_ground_truth_fixes():
+    policy, collisions, _ = lap(noise=True, fix_every=30)
+    assert policy.laps == 1 and policy.fixes > 10 and collisions == 0
+
+
+def test_patrol_estimate_and_fix_and_errors():
+    pol = WaypointPatrol([(1.0, 0.0), (1.0, 1.0)], (2.0, 3.0, math.pi / 2))
+    assert np.allclose(pol.estimate([1.0, 0.0, 0.0]), (2.0, 4.0, math.pi / 2))  # odom x is map +y here
+    pol.act(np.zeros(6), ground_truth_pose=(5.0, 5.0, 0.0))
+    assert np.allclose(pol.estimate([0.0, 0.0, 0.0]), (5.0, 5.0, 0.0)) and pol.fixes == 1
+    pol.act(np.array([1.0, 0.0, 0.0]), ground_truth_pose=[7.0, 5.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    assert np.allclose(pol.estimate([1.0, 0.0, 0.0]), (7.0, 5.0, 0.0))
+    a = pol.act(np.array([1.0, 0.0, 0.0]))
+    assert a.shape == (3,) and a.dtype == np.float32 and np.all(np.abs(a) <= 1.0)
+    with pytest.raises(ValueError, match="waypoints"):
+        WaypointPatrol([], (0, 0, 0))
+    with pytest.raises(ValueError, match="start"):
+        WaypointPatrol([(0, 0)], (0, 0))
+    with pytest.raises(ValueError, match="ground_truth_pose"):
+        pol.act(np.zeros(6), ground_truth_pose=(1.0, 2.0))
+
+
+def test_patrol_from_a_scenario_without_patrol_goes_out_and_back():
+    s = load_scenario("small")
+    pol = WaypointPatrol.from_scenario(s)
+    x, y, _ = s.spawn
+    assert np.allclose(pol.waypoints, [(x + 6.0, y), (x, y)])

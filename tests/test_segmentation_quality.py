@@ -1,0 +1,71 @@
+"""Segmentation quality on a rendered env frame against PCL 1.13 (supervoxels, then LCCP merging).
+
+``data/seg_env_frame.npz``: ``gym.make("LTWarehouse-v0", cameras=["top"], depth_noise=False)``,
+``reset(seed=0)``; rgb (480, 640, 3) uint8, depth_mm (480, 640) uint16 (D435 z16 millimetres), gt
+(480, 640) object id per pixel (-1 none), K; plus per pixel the labels PCL gave the cloud built with
+``from_rgbd(rgb, depth_mm / 1000, K)`` (points as float32, in that order): pcl_sv_labels (0 = none)
+and pcl_lccp_labels (-1 = none). They come from a C++ program (not in the repo, PCL is not a
+dependency) built against Debian's libpcl-dev 1.13:
+``pcl::SupervoxelClustering<PointXYZRGBA>(0.015, 0.75)``, ``setUseSingleCameraTransform(false)``, colour
+0.2, spatial 0.4, normal 1.0, ``extract`` + ``getSupervoxelAdjacency``; then ``pcl::LCCPSegmentation`` with
+the defaults of PCL's ``pcl_example_lccp_segmentation``: concavity tolerance 10 deg, sanity check off,
+``setSmoothnessCheck(true, 0.015, 0.75, 0.1)``, k-factor 0, min segment size 0; labels from
+``getLabeledCloud`` and ``relabelCloud``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from perception.evaluation import segmentation_metrics
+from perception.pointcloud import from_rgbd
+from perception.segmentation import SupervoxelSegmenter
+
+DATA = Path(__file__).parent / "data" / "seg_env_frame.npz"
+
+PCL_LCCP_WOV = 0.610930  # weighted overlap of PCL SV + LCCP on this frame (program above)
+PCL_SV_WOV = 0.134743  # PCL's supervoxels alone
+OURS_WOV = 0.609048  # measured with the thesis defaults, booleans (0, 0, 1, 0)
+OURS_CONVEX_WOV = 0.609178  # booleans (0, 1, 1, 0)
+
+
+@pytest.fixture(scope="module")
+def frame() -> dict[str, np.ndarray]:
+    f = np.load(DATA)
+    cloud = from_rgbd(f["rgb"], f["depth_mm"].astype(np.float64) / 1000.0, f["K"])
+    u, v = cloud.pixels[:, 0], cloud.pixels[:, 1]
+    return {"points": cloud.points.astype(np.float32), "colors": cloud.colors,
+            "gt": f["gt"][v, u].astype(np.int64), "pcl_sv": f["pcl_sv_labels"][v, u].astype(np.int64),
+            "pcl_lccp": f["pcl_lccp_labels"][v, u].astype(np.int64)}
+
+
+def test_stored_pcl_labels_give_the_stored_scores(frame) -> None:
+    assert segmentation_metrics(frame["gt"], frame["pcl_lccp"]).wov == pytest.approx(PCL_LCCP_WOV, abs=1e-6)
+    assert segmentation_metrics(frame["gt"], frame["pcl_sv"] - 1).wov == pytest.approx(PCL_SV_WOV, abs=1e-6)
+
+
+def test_supervoxels_match_pcl_on_the_env_frame(frame) -> None:
+    labels, info = SupervoxelSegmenter().segment(frame["points"], frame["colors"], return_info=True)
+    sv = info.supervoxel_labels
+    ours = np.where(sv >= 0, info.vccs.pcl_labels[np.maximum(sv, 0)], 0)
+    assert info.n_supervoxels == len(np.unique(frame["pcl_sv"][frame["pcl_sv"] > 0]))
+    assert np.mean(ours == frame["pcl_sv"]) >= 0.996  # measured 0.9970 (0.9872 before NaN-normal fix)
+    assert segmentation_metrics(frame["gt"], sv).wov >= PCL_SV_WOV
+
+
+@pytest.mark.parametrize(("kw", "measured"), [({}, OURS_WOV), ({"convexity_criterion": True}, OURS_CONVEX_WOV)])
+def test_merging_keeps_its_measured_overlap(frame, kw: dict, measured: float) -> None:
+    """Regression guard: the figure measured for the thesis's best booleans must not drop."""
+    labels = SupervoxelSegmenter(**kw).segment(frame["points"], frame["colors"])
+    assert segmentation_metrics(frame["gt"], labels).wov >= measured - 1e-6
+
+
+@pytest.mark.xfail(strict=True, reason="goal not reached: WOv 0.6090 (defaults) / 0.6092 (convexity) vs PCL "
+                                       "SV+LCCP 0.6109 on this frame; strict: remove this mark once it passes")
+def test_merging_reaches_pcl_lccp(frame) -> None:
+    best = max(segmentation_metrics(frame["gt"], SupervoxelSegmenter(**kw).segment(
+        frame["points"], frame["colors"])).wov for kw in ({}, {"convexity_criterion": True}))
+    assert best >= PCL_LCCP_WOV
