@@ -8,6 +8,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
+from lt_env.paths import ASSETS_DIR as ASSETS
 from lt_env.scenario import load_scenario
 from lt_env.world import World
 from lt_env.world.layout import CATEGORIES, sample_layout, world_spec
@@ -411,3 +412,25 @@ def test_people_are_dynamic_bodies_of_their_own(client) -> None:
     assert len({w.body_of(o["id"])[0] for o in people}) == len(people)
     seg = _render(client, (6.8, -7.5, 1.0), (6.8, -4.5, 1.0))
     assert people[0]["id"] in set(w.mask_to_ids(seg).ravel().tolist())
+
+
+def test_more_static_objects_than_one_multibody_holds(tmp_path) -> None:
+    # 4 rows x 40 racks = 160 static racks (+ floor, walls, ...): beyond PyBullet's 127 links per body.
+    text = (ASSETS / "scenarios" / "small.yaml").read_text()
+    text = text.replace("size: [12.0, 8.0]", "size: [120.0, 30.0]")
+    rows = "\n".join(f"  - {{center: [0.0, {y}], count: 40, levels: 3, height: 2.0}}" for y in (-10.0, -9.0, 5.0, 6.0))
+    old = "\n".join(f"  - {{center: [-2.7, {y}], count: 2, levels: 3, height: 2.0}}" for y in (-0.5, 0.5))
+    assert old in text
+    text = text.replace(old, rows)
+    path = tmp_path / "many_racks.yaml"
+    path.write_text(text)
+    c = p.connect(p.DIRECT)
+    try:
+        world = World(c, load_scenario(path))
+        world.build()
+        statics = [o for o in world.objects() if o["class"] == "static"]
+        assert len(statics) > 127 and len(world.static_body_ids()) == 2
+        for o in statics:
+            assert world.object_id_of(*world.body_of(o["id"])) == o["id"]
+    finally:
+        p.disconnect(c)

@@ -48,6 +48,7 @@ _DRAW_ORDER = ("rack", "pillar", "fire_extinguisher", "trash_bin", "floor_line",
 # another group (the robot: PyBullet's default group 1, mask -1) still collides with them.
 WORLD_COLLISION_GROUP = 2
 WORLD_COLLISION_MASK = -1 ^ WORLD_COLLISION_GROUP
+_MAX_LINKS = 127  # PyBullet's limit of links per multibody
 MAX_EDGE = 1.0  # m, longest mesh cell edge (TinyRenderer cost grows with triangles' screen bounding boxes)
 
 
@@ -123,9 +124,9 @@ class World:
             key=lambda o: (_DRAW_ORDER.index(o.category), o.id),
         )
         if self.merge_static:
-            self._static_bodies = [self._build_static(statics)]
-            for k, o in enumerate(statics):
-                self._where[o.id] = (self._static_bodies[0], k)
+            self._static_bodies, where = self._build_static(statics)
+            for o, bl in zip(statics, where, strict=True):
+                self._where[o.id] = bl
         else:
             for o in statics:
                 self._where[o.id] = (self._build_movable(o), -1)
@@ -237,31 +238,41 @@ class World:
             orn.append(list(p.getQuaternionFromEuler(q.rpy, physicsClientId=client)))
         return types, he, radii, lengths, pos, orn
 
-    def _build_static(self, statics: list[ObjectSpec]) -> int:
-        """One fixed multibody: an empty base at the origin, one link per static object."""
+    def _build_static(self, statics: list[ObjectSpec]) -> tuple[list[int], list[tuple[int, int]]]:
+        """Fixed multibodies (an empty base at the origin), one link per static object.
+
+        PyBullet caps a multibody at 127 links (more are silently dropped), so the links are spread
+        over as few bodies as needed. Returns the bodies and each object's (body, link).
+        """
         c = self.client
-        n = len(statics)
-        visuals = [self._visual(o.parts) for o in statics]
-        body = p.createMultiBody(
-            baseMass=0.0,
-            baseCollisionShapeIndex=-1,
-            baseVisualShapeIndex=-1,
-            basePosition=[0.0, 0.0, 0.0],
-            linkMasses=[0.0] * n,
-            linkCollisionShapeIndices=[self._collision(o.parts) for o in statics],
-            linkVisualShapeIndices=[v for v, _ in visuals],
-            linkPositions=[[o.xy[0], o.xy[1], o.z] for o in statics],
-            linkOrientations=[list(pose7(0, 0, 0, o.yaw)[3:]) for o in statics],
-            linkInertialFramePositions=[[0.0, 0.0, 0.0]] * n,
-            linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * n,
-            linkParentIndices=[0] * n,
-            linkJointTypes=[p.JOINT_FIXED] * n,
-            linkJointAxis=[[0.0, 0.0, 1.0]] * n,
-            physicsClientId=c,
-        )
-        if body < 0:
-            raise RuntimeError("PyBullet could not create the static warehouse body")
-        return body
+        bodies: list[int] = []
+        where: list[tuple[int, int]] = []
+        for start in range(0, len(statics), _MAX_LINKS):
+            chunk = statics[start : start + _MAX_LINKS]
+            n = len(chunk)
+            visuals = [self._visual(o.parts) for o in chunk]
+            body = p.createMultiBody(
+                baseMass=0.0,
+                baseCollisionShapeIndex=-1,
+                baseVisualShapeIndex=-1,
+                basePosition=[0.0, 0.0, 0.0],
+                linkMasses=[0.0] * n,
+                linkCollisionShapeIndices=[self._collision(o.parts) for o in chunk],
+                linkVisualShapeIndices=[v for v, _ in visuals],
+                linkPositions=[[o.xy[0], o.xy[1], o.z] for o in chunk],
+                linkOrientations=[list(pose7(0, 0, 0, o.yaw)[3:]) for o in chunk],
+                linkInertialFramePositions=[[0.0, 0.0, 0.0]] * n,
+                linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * n,
+                linkParentIndices=[0] * n,
+                linkJointTypes=[p.JOINT_FIXED] * n,
+                linkJointAxis=[[0.0, 0.0, 1.0]] * n,
+                physicsClientId=c,
+            )
+            if body < 0 or p.getNumJoints(body, physicsClientId=c) != n:
+                raise RuntimeError("PyBullet could not create the static warehouse body")
+            bodies.append(body)
+            where += [(body, link) for link in range(n)]
+        return bodies, where
 
     def _build_movable(self, o: ObjectSpec) -> int:
         """A mass-0 body of its own for ``o``, at its current layout pose."""
