@@ -4,12 +4,14 @@
 matches the frame's segments against every segment seen before in the episode (a store that grows by
 each processed frame; cleared on reset). Ground truth is not used.
 
-Cost: the pipeline runs on the CPU in the env's process. On a 640x480 D435 frame of a rack (about
-300k points) one camera takes roughly 1-2 s (supervoxel segmentation about 1 s, normals + VFH about
-0.3-0.5 s, matching a few ms up to 10^4 stored segments) on one core of the development machine, i.e.
-some 50x slower than the env's 30 Hz control rate: use ``every`` to run it on every n-th step only
-(between runs the last result is repeated), a smaller camera resolution, or a nearer ``max_depth``.
-The store adds 308 float32 (1.2 kB) per segment; ``max_stored`` caps it (oldest dropped first).
+Cost: the pipeline runs on the CPU in the env's process. Measured on 640x480 D435 frames of a rack
+(top camera, within 4 m; scripts/reference_experiment.py, one core of the shared development machine):
+about 2.3-2.9 s per camera and frame with depth noise on (the noisy surfaces fill more voxels) and
+0.4-0.7 s without (segmentation, then the 1 cm grid, normals and VFH per segment); matching about 1 ms.
+That is 10-90x slower than the env's 30 Hz control rate: use ``every`` to run it on every n-th step
+only (between runs the last result is repeated), a smaller camera resolution, or a nearer ``max_depth``.
+The store adds 308 float32 (1.2 kB) per segment; ``max_stored`` caps it (oldest dropped first); its
+:class:`VFHIndex` is rebuilt on each processed frame (about 0.1 s at 10^5 stored descriptors).
 """
 
 from __future__ import annotations
@@ -48,7 +50,8 @@ class PerceptionObservation(gym.Wrapper):
     ``matches_<cam>`` int64 (max_segments,), the store id of segment i's accepted match among earlier
     segments (-1: none); ``match_distance_<cam>`` float32 (max_segments,), its best chi-square distance
     (inf: no candidate). Beyond ``max_segments`` segments only the largest are kept (the others -1).
-    ``info["perception"][cam]`` holds the k nearest store ids and distances. With ``config.gate_radius`` > 0
+    ``info["perception"][cam]`` holds the k nearest store ids and distances, and each segment's store id,
+    size and centroid in the odometry frame (NaN without an ``odom`` observation). With ``config.gate_radius`` > 0
     candidates are gated by position using the odometry pose (``odom`` observation) and the camera mount.
     """
 
@@ -164,11 +167,12 @@ class PerceptionObservation(gym.Wrapper):
             self._last[f"segment_ids_{cam}"] = ids_vec
             self._last[f"matches_{cam}"] = match_vec
             self._last[f"match_distance_{cam}"] = dist_vec
+            xyz = fr.centroids_world() if fr.pose is not None else np.full((m, 3), np.nan)
             self._last_info[cam] = {"segment_ids": gids, "neighbours": near, "distances": dist, "best": best,
-                                    "sizes": fr.sizes}
+                                    "sizes": fr.sizes, "centroids": xyz}
             new_desc.append(fr.descriptors)
             new_ids.append(gids)
-            new_xyz.append(fr.centroids_world() if fr.pose is not None else np.full((m, 3), np.nan))
+            new_xyz.append(xyz)
         self._desc = np.concatenate([self._desc, *new_desc])[-self.max_stored:]
         self._ids = np.concatenate([self._ids, *new_ids])[-self.max_stored:]
         self._xyz = np.concatenate([self._xyz, *new_xyz])[-self.max_stored:]

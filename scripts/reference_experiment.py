@@ -10,8 +10,11 @@ scoring: the Table A1-like table, re-identification precision / recall, and segm
 
 Parameter sets (``--presets``): ``thesis`` = SupervoxelSegmenter defaults (the thesis's Table 4.4, tuned
 on a world whose depth was scaled by 1/30, so its 0.75 m seeds merge boxes into shelves here) with plain
-best-match thresholding; ``tuned`` = the parameters chosen for this world (``TUNED_*`` below, chosen on
-these frames and stated in the report).
+best-match thresholding at 100; ``tuned`` = parameters chosen for this world (``TUNED_*`` below), VFH
+only; ``tuned_gated`` = the same plus a position gate from the robot's wheel odometry (``GATED_PIPELINE``).
+Scores are pooled over several frame pairs (``START_POSES``, the tuning set; ``--pose-set heldout`` for
+pairs not used in the choice). The robot really drives between the two frames (``env.step``), and each
+frame's pose is the odometry estimate, never the true pose.
 
 Usage::
 
@@ -147,7 +150,8 @@ def synthetic_frames(step: float, seed: int = 0, stride: int = 1) -> tuple[Frame
     """The same experiment on ``perception.segmentation.synthetic.shelf_scene`` (no env).
 
     Both frames share the box layout (same seed); the camera is ``step`` m nearer in the second.
-    ``stride`` > 1 keeps every stride-th pixel (a low-resolution frame, intrinsics scaled).
+    ``stride`` > 1 keeps every stride-th pixel (a low-resolution frame, intrinsics scaled). The poses are
+    exact here (there is no odometry to take them from).
     """
     from perception.segmentation.synthetic import D435_K, shelf_scene
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 import pytest
@@ -134,17 +133,3 @@ def test_bad_input_raises():
         noise.apply(np.zeros((4, 4, 1), dtype=np.float32), np.random.default_rng(0))
     with pytest.raises(ValueError, match="rng"):
         noise.apply(np.zeros((4, 4), dtype=np.float32), 0)  # type: ignore[arg-type]
-
-
-def test_fast_at_640x480():
-    noise = D435DepthNoise(DepthNoiseConfig(), FX)
-    depth = np.random.default_rng(0).uniform(0.3, 8.0, size=(H, W)).astype(np.float32)
-    rng = np.random.default_rng(0)
-    times = []
-    for _ in range(7):
-        t0 = time.perf_counter()
-        noise.apply(depth, rng)
-        times.append(time.perf_counter() - t0)
-    # A few ms is the goal: 6-9 ms measured on the shared 2-core box, 7 of them in numpy's standard_normal;
-    # per-pixel Python would take seconds.
-    assert np.median(times) < 0.03

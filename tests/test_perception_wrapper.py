@@ -76,3 +76,26 @@ def test_bad_arguments():
             PerceptionObservation(base, config={"k": 6})
     finally:
         base.close()
+
+
+def test_position_gate_uses_odometry():
+    base = gym.make("LTWarehouse-v0", width=160, height=120, cameras=["top"], depth_noise=False)
+    cfg = PipelineConfig(min_segment_points=30, max_depth=4.0, size_component=True, normal_k=10, threshold=1e9,
+                         mutual=False, gate_radius=0.3)
+    env = PerceptionObservation(base, SupervoxelSegmenter(seed_resolution=0.2, threshold=0.1), cfg)
+    try:
+        _, info = env.reset(seed=0, options=POSE)
+        where = dict(zip(info["perception"]["top"]["segment_ids"], info["perception"]["top"]["centroids"],
+                         strict=True))
+        for _ in range(10):  # drive forward about 0.1 m
+            obs, _, _, _, info = env.step(np.array([0.5, 0.0, 0.0]))
+            p = info["perception"]["top"]
+            for i in range(len(p["segment_ids"])):  # every candidate lies within the gate (odometry frame)
+                for nb in p["neighbours"][i][p["neighbours"][i] >= 0]:
+                    assert np.linalg.norm(where[int(nb)] - p["centroids"][i]) <= 0.3 + 1e-9
+            where.update(zip(p["segment_ids"], p["centroids"], strict=True))
+        assert obs["odom"][0] > 0.05
+        assert np.count_nonzero(obs["matches_top"] >= 0) >= 3
+        assert np.all(np.isfinite(info["perception"]["top"]["centroids"]))
+    finally:
+        env.close()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -31,7 +33,8 @@ class LabelSegmenter:
         return self.labels
 
 
-def _frame(stride: int = 4):
+@functools.lru_cache(maxsize=2)
+def _frame(stride: int = 4):  # shelf_scene ray-casts 640x480: render once per stride
     pts, cols, lab = shelf_scene(np.random.default_rng(0))
     depth = np.nan_to_num(pts[:, 2].reshape(480, 640), nan=0.0).astype(np.float32)[::stride, ::stride]
     rgb = np.ascontiguousarray(cols.reshape(480, 640, 3)[::stride, ::stride])
@@ -183,3 +186,22 @@ def test_match_segments_gate_keeps_only_nearby_candidates():
 def test_empty_query_gives_empty_result():
     res = match_segments(np.zeros((0, N_BINS), np.float32), (np.ones((3, N_BINS), np.float32), np.arange(3)))
     assert res.best.shape == (0,) and res.neighbours.shape == (0, 6)
+
+
+def test_segment_overlay_and_plots(tmp_path):
+    from perception.plots import plot_distance_histogram, plot_matches, plot_segments, segment_overlay
+
+    rgb = np.full((20, 30, 3), 200, np.uint8)
+    lab = np.full((20, 30), -1, np.int32)
+    lab[:10, :10], lab[10:, 10:] = 0, 3
+    over = segment_overlay(rgb, lab)
+    assert over.shape == rgb.shape and over.dtype == np.uint8
+    assert np.all(over[0, 29] == 120)  # unlabelled: darkened to 60 %
+    assert not np.array_equal(over[0, 0], over[19, 29])  # two segments, two colours
+    with pytest.raises(ValueError, match="labels"):
+        segment_overlay(rgb, lab[:5])
+    assert plot_segments(rgb, lab, tmp_path / "s.png").stat().st_size > 500
+    assert plot_matches(rgb, lab, rgb, lab, [(0, 3, 12.0, False), (3, 0, 5.0, True)], tmp_path / "m.png").exists()
+    assert plot_distance_histogram([1.0, 2.0], [50.0], tmp_path / "h.png", threshold=100.0).exists()
+    with pytest.raises(ValueError, match="suffix"):
+        plot_segments(rgb, lab, tmp_path / "noext")

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -90,17 +88,12 @@ def test_bad_inputs_name_the_argument(kwargs, word):
                                                                          if k in ("min_depth", "max_depth")})
 
 
-def test_frame_to_cloud_is_fast():
+def test_frame_to_cloud_keeps_every_valid_pixel():
+    # Speed is measured by scripts/bench_perception.py, not here.
     rgb, depth = _frame(np.random.default_rng(0))
     depth[::7, ::3] = 0
-    from_rgbd(rgb, depth, K)
-    times = []
-    for _ in range(5):
-        t = time.perf_counter()
-        c = from_rgbd(rgb, depth, K, min_depth=0.2, max_depth=10.0)
-        times.append(time.perf_counter() - t)
+    c = from_rgbd(rgb, depth, K, min_depth=0.2, max_depth=10.0)
     assert len(c) == np.count_nonzero(depth)
-    assert np.median(times) < 0.025  # seconds; measured 1.5 ms on the shared 2-core dev machine
 
 
 def test_voxel_grid_centroids_and_colours():

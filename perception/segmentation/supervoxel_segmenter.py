@@ -27,9 +27,9 @@ def prepare_inputs(points: object, colors: object) -> tuple[np.ndarray, np.ndarr
     cols = np.asarray(colors)
     if cols.ndim != 2 or cols.shape[1] != 3 or cols.shape[0] != pts.shape[0]:
         raise ValueError(f"colors must have shape ({pts.shape[0]}, 3), got {cols.shape}")
+    if cols.dtype == np.uint8:  # nothing to mask: no copy of float32 C-contiguous points
+        return np.ascontiguousarray(pts, dtype=np.float32), cols.astype(np.float32)
     p32 = np.array(pts, dtype=np.float32, order="C")
-    if cols.dtype == np.uint8:
-        return p32, cols.astype(np.float32)
     if not np.issubdtype(cols.dtype, np.floating):
         raise ValueError(f"colors must be uint8 (0..255) or float in [0, 1], got dtype {cols.dtype}")
     c32 = cols.astype(np.float32)

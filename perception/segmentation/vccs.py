@@ -15,8 +15,12 @@ Followed from PCL's ``supervoxel_clustering.hpp`` (voxel grid, adjacency and nor
 Exact shortcuts keep PCL's result: only voxels with a neighbour of another owner can steal, so each
 supervoxel keeps a list of those; a supervoxel whose voxel set did not change since the start of the
 previous round is skipped (its test cannot succeed, stored distances only decrease); the loop stops
-after a round without any change; a spatial term alone at or above the stored distance ends a test.
-Voxels no seed reaches keep label -1 (PCL's 0). Distances are in float64 (PCL: float32).
+after a round without any change; a spatial term alone at or above the stored distance ends a test;
+a voxel whose every test failed by a margin larger than its supervoxel's centroid has since moved
+(triangle inequality on each term, summed as a per-supervoxel drift) is not tested again until one of
+its neighbours changes owner. Seed search scans a neighbouring seed cell only when it can hold a nearer
+voxel (or one within the radius). Voxels no seed reaches keep label -1 (PCL's 0). Distances are in
+float64 (PCL: float32).
 """
 
 from __future__ import annotations
@@ -309,6 +313,8 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
     pool_next = np.empty(pool_v.shape[0], np.int64)
     used = 0
     stamp = np.full(nv, -1, np.int64)
+    tested = np.full(nv, -1, np.int64)  # turn in which a voxel was last tested, and that test's slack
+    tslack = np.zeros(nv)
     cand = np.empty(nv + 1, np.int64)
     turn = 0
     inv_seed = 1.0 / seed_res
@@ -360,17 +366,23 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                     n = idx[k]
                     if owner[n] == h:
                         continue
+                    if tested[n] == turn:  # failed earlier in this turn: same centroid, same outcome
+                        slack = min(slack, tslack[n])
+                        continue
+                    tested[n] = turn
                     dx = cent[h, 0] - feat[n, 0]
                     dy = cent[h, 1] - feat[n, 1]
                     dz = cent[h, 2] - feat[n, 2]
                     spatial = np.sqrt(dx * dx + dy * dy + dz * dz) * inv_seed * ws
                     if spatial >= dist[n]:
-                        slack = min(slack, spatial - dist[n])
+                        tslack[n] = spatial - dist[n]
+                        slack = min(slack, tslack[n])
                         continue  # the other terms are >= 0 (or NaN): no steal, as with the full sum
                     d = _dist(cent, h, feat, n, wc, ws, wn, inv_seed)
                     if not d < dist[n]:
                         # NaN: no bound (a NaN centroid normal may become finite)
-                        slack = min(slack, d - dist[n]) if d == d else -np.inf
+                        tslack[n] = d - dist[n] if d == d else -np.inf
+                        slack = min(slack, tslack[n])
                         continue
                     slack = -np.inf
                     dist[n] = d

@@ -7,7 +7,9 @@ voxel normals of ``SupervoxelClustering::computeVoxelData`` (PCL 1.13).
 - adjacency: the 27 keys around a voxel, itself included;
 - normal: PCA (PCL ``eigen33``: closed-form smallest eigenvalue, eigenvector from row cross products)
   over the voxel, its neighbours and their neighbours with repeats, flipped towards the viewpoint;
-  degenerate neighbourhoods (a single voxel, a line) give NaN as in PCL.
+  NaN only where PCL's float32 ``eigen33`` gives NaN: fewer than 3 voxels or all three row cross
+  products exactly zero (an exact line); a nearly degenerate neighbourhood keeps a finite normal, as in
+  PCL, so that the supervoxels can grow through it.
 """
 
 from __future__ import annotations
