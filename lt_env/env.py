@@ -261,7 +261,7 @@ class LTWarehouseEnv(gym.Env):
         obs: dict[str, np.ndarray] = {}
         self._masks = {}
         if self._culler is not None:
-            self._culler.update()
+            self._culler.update(self.world.pop_moved_bodies())
         for name, cam in self.cameras.items():
             rgb, depth, seg = self.sessions.observe(
                 name, cam, self.robot.T_world_link(self._optical[name]), self._rngs[f"noise_{name}"]

@@ -93,3 +93,26 @@ def test_culler_follows_moved_bodies(scene):
     assert (world.mask_to_ids(seg) == box["id"]).any()
     culler.reveal_all()
     assert np.array_equal(seg, cam.render(T)[2])
+
+
+def test_env_masks_with_culling_equal_full_renders():
+    import gymnasium as gym
+
+    import lt_env  # noqa: F401
+
+    env = gym.make("LTWarehouse-v0", renderer="tiny", width=64, height=48).unwrapped
+    try:
+        env.reset(seed=2)
+        for k in range(90):  # drive, turn, and let the forklift and the people move
+            _, _, _, _, info = env.step([1.0, 0.0, 0.0] if k < 45 else [0.0, 0.0, 1.0])
+        assert env._culler is not None
+        env._culler.reveal_all()
+        for name, cam in env.cameras.items():
+            culler, cam.culler = cam.culler, None
+            try:
+                seg = cam.render(env.robot.T_world_link(f"camera_{name}_optical_frame"))[2]
+            finally:
+                cam.culler = culler
+            assert np.array_equal(env.world.mask_to_ids(seg), info["ground_truth"]["masks"][name])
+    finally:
+        env.close()

@@ -103,22 +103,28 @@ class FrustumCuller:
         self._movable = np.asarray(movable, dtype=bool)
         self._owner = np.asarray(owners, dtype=np.int64)
         self._shown = np.ones(n, dtype=bool)
+        self._slot_of = body_slot
+        self._body_pos = np.zeros((len(self._movable_bodies), 3))
+        self._body_rot = np.zeros((len(self._movable_bodies), 3, 3))
         self.update()
 
     def __len__(self) -> int:
         return len(self._keys)
 
-    def update(self) -> None:
-        """Re-read the poses of the movable bodies (once per step, before the cameras render)."""
-        if not self._movable_bodies:
+    def update(self, bodies: set[int] | None = None) -> None:
+        """Re-read the poses of the movable ``bodies`` (default: all) before the cameras render."""
+        slots = self._slot_of
+        chosen = range(len(self._movable_bodies)) if bodies is None else [slots[b] for b in bodies if b in slots]
+        if not chosen:
             return
         c = self.client
-        poses = [p.getBasePositionAndOrientation(b, physicsClientId=c) for b in self._movable_bodies]
-        pos = np.array([q[0] for q in poses])
-        rot = np.array([p.getMatrixFromQuaternion(q[1]) for q in poses]).reshape(-1, 3, 3)
-        idx = np.nonzero(self._movable)[0]
+        for s in chosen:
+            pos, orn = p.getBasePositionAndOrientation(self._movable_bodies[s], physicsClientId=c)
+            self._body_pos[s] = pos
+            self._body_rot[s] = np.reshape(p.getMatrixFromQuaternion(orn), (3, 3))
+        idx = np.nonzero(self._movable & np.isin(self._owner, np.fromiter(chosen, dtype=np.int64)))[0]
         own = self._owner[idx]
-        self._centres[idx] = np.einsum("nij,nj->ni", rot[own], self._local[idx]) + pos[own]
+        self._centres[idx] = np.einsum("nij,nj->ni", self._body_rot[own], self._local[idx]) + self._body_pos[own]
 
     def cull(self, T_world_optical: np.ndarray, K: np.ndarray, width: int, height: int, near: float, far: float):
         """Show exactly the visuals whose bounding sphere may intersect this camera's frustum."""

@@ -102,6 +102,7 @@ class World:
         self._built = False
         self._static_bodies: list[int] = []
         self._where: list[tuple[int, int]] = []  # object id -> (body, link); link -1 is a base
+        self._moved_bodies: set[int] = set()  # bodies moved since the last pop_moved_bodies()
         self._movable: list[int] = [o.id for o in self._objects if o.cls != "static"]
         self._tex_dir = Path()
         self._shape_cache: dict[Any, Any] = {}
@@ -327,6 +328,7 @@ class World:
 
     def _move(self, oid: int, pose: np.ndarray) -> None:
         body, _ = self._where[oid]
+        self._moved_bodies.add(body)
         p.resetBasePositionAndOrientation(
             body, pose[:3].tolist(), pose[3:].tolist(), physicsClientId=self.client
         )
@@ -560,6 +562,11 @@ class World:
         body = np.minimum(s & _LINK_MASK, rows - 1)  # background -1 -> 0xFFFFFF -> the -1 row
         link1 = np.clip(s >> 24, 0, cols - 1)
         return self._lut_visible[body * cols + link1]
+
+    def pop_moved_bodies(self) -> set[int]:
+        """Bodies this world has moved since the last call (for caches of body poses, e.g. the culler)."""
+        moved, self._moved_bodies = self._moved_bodies, set()
+        return moved
 
     def object_id_of(self, body: int, link: int) -> int:
         """Object id of PyBullet ``body``/``link`` (-1 for the base), -1 if not an object of this world."""

@@ -254,19 +254,21 @@ def _grow(pool_v, pool_next, used, need):
 @nb.njit(cache=True, inline="always")
 def _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next, head, used, bound):
     """Move voxel n from helper g (-1: none) to h, keeping the foreign-neighbour counts and the
-    candidate lists (a voxel whose count becomes positive joins its owner's list); the cached
-    test bounds of n and its neighbours become invalid (their sets of tests change)."""
+    candidate lists (a voxel whose count becomes positive joins its owner's list). The cached test
+    bounds of n and of g's voxels beside it become invalid (n is a new test for them); the other
+    neighbours' bounds stay valid: they lose the test of n (h's voxels) or its stored distance only
+    dropped (everyone else's), so their least slack can only have grown."""
     f = 0
     bound[n] = -np.inf
     for k in range(ptr[n], ptr[n + 1]):
         m = idx[k]
         if m == n:
             continue
-        bound[m] = -np.inf
         om = owner[m]
         if om != h:
             f += 1
         if g >= 0 and om == g:
+            bound[m] = -np.inf  # n is a new test for m
             foreign[m] += 1
             if foreign[m] == 1:
                 used = _push(pool_v, pool_next, head, g, m, used)
