@@ -109,52 +109,93 @@ def _row_chi2(sq, M, row):  # pragma: no cover - compiled
     return acc
 
 
+_W = 16  # bins per chunk of the float32 scan; the early-termination test runs once per chunk
+_EPS32 = 1e-4  # relative error bound of a float32 partial sum (terms >= 0: about 5u + n u <= 2e-5 needed)
+_ABS32 = 1e-30  # absolute error bound of the float32 sum (underflowing terms)
+_TINY32 = np.float32(1.1754944e-38)  # smallest normal float32: a zero denominator gives a zero term
+_F32 = {"reassoc", "nsz", "contract"}  # reordered (vectorised) sums only: divisions stay IEEE
+
+
+@njit(cache=True, nogil=True, fastmath=_F32)
+def _chunk32(qg, Xp, p, c):  # pragma: no cover - compiled
+    # A lower bound (to _EPS32, _ABS32) of chi2 over bins c .. c + _W of the group's bin order. The term is
+    # d * (d / s) with d / s <= 1, so it cannot overflow; a + b overflowing to inf gives 0, still a bound.
+    acc = np.float32(0.0)
+    for j in range(c, c + _W):
+        a = qg[j]
+        x = Xp[p, j]
+        d = a - x
+        acc += d * (d / max(a + x, _TINY32))
+    return acc
+
+
 @njit(cache=True, nogil=True)
-def _scan(qd, sq, Xp, Sp, perm, bounds, pdist, dc, begin, end, best_d, best_r):  # pragma: no cover
+def _thr32(thr):  # pragma: no cover - compiled
+    # A float32 partial sum above this proves the exact float64 distance > thr (no overflow: inf > finite).
+    lim = (thr + _ABS32) * (1.0 + 2.0 * _EPS32)
+    return np.float32(np.inf) if lim >= 3e38 else np.float32(lim)
+
+
+@njit(cache=True, nogil=True)
+def _exact(qd, Xp, p, inv, g, thr):  # pragma: no cover - compiled
+    # The distance as chi_square sums it (float64, bins in their original order); stops once above thr.
+    acc = 0.0
+    for j in range(qd.size):
+        a = qd[j]
+        x = np.float64(Xp[p, inv[g, j]])
+        t = a + x
+        if t > 0.0:
+            acc += (a - x) * (a - x) / t
+            if acc > thr:
+                break
+    return acc
+
+
+@njit(cache=True, nogil=True)
+def _scan(qd, qg, Xp, perm, inv, g, pdist, dc, begin, end, best_d, best_r):  # pragma: no cover
     k = best_d.size
-    nb = bounds.size - 1
+    nch = Xp.shape[1] // _W
     full = 0
+    thr = np.inf
+    t32 = np.float32(np.inf)
     for p in range(begin, end):
-        thr = best_d[k - 1]
-        lim = thr * (1.0 + _REL_SLACK) + _ABS_SLACK
+        if best_d[k - 1] != thr:
+            thr = best_d[k - 1]
+            t32 = _thr32(thr)
         piv = dc - pdist[p]
-        if piv * piv > lim:  # triangle inequality around the group centroid
+        if piv * piv > thr * (1.0 + _REL_SLACK) + _ABS_SLACK:  # triangle inequality around the centroid
             continue
-        if _row_chi2(sq, Sp, p) > lim:  # the point's own block-sum bound: nb terms instead of D
+        acc = np.float32(0.0)
+        for c in range(nch):  # float32 partial sums, heaviest bins of the group first: a lower bound
+            acc += _chunk32(qg, Xp, p, c * _W)
+            if acc > t32:
+                break
+        if acc > t32:
             continue
         full += 1
-        acc = 0.0
-        pruned = False
-        for b in range(nb):
-            for j in range(bounds[b], bounds[b + 1]):
-                a = qd[j]
-                x = np.float64(Xp[p, j])
-                t = a + x
-                if t > 0.0:
-                    acc += (a - x) * (a - x) / t
-            if acc > thr:  # partial sums only grow: this point cannot enter the k best
-                pruned = True
-                break
-        if pruned:
+        dist = _exact(qd, Xp, p, inv, g, thr)
+        if dist > thr:
             continue
         r = perm[p]
-        if acc < thr or r < best_r[k - 1]:
+        if dist < thr or r < best_r[k - 1]:
             pos = k - 1
-            while pos > 0 and (best_d[pos - 1] > acc or (best_d[pos - 1] == acc and best_r[pos - 1] > r)):
+            while pos > 0 and (best_d[pos - 1] > dist or (best_d[pos - 1] == dist and best_r[pos - 1] > r)):
                 best_d[pos] = best_d[pos - 1]
                 best_r[pos] = best_r[pos - 1]
                 pos -= 1
-            best_d[pos] = acc
+            best_d[pos] = dist
             best_r[pos] = r
     return full
 
 
 @njit(cache=True, nogil=True)
-def _search(Q, Xp, Sp, perm, bounds, pdist, glo, ghi, gcen, grad, gstart, gend, k, out_rows, out_dist):
+def _search(Q, Xp, perm, order, inv, bounds, pdist, glo, ghi, gcen, grad, gstart, gend, k, out_rows, out_dist):
     nb = bounds.size - 1
     d = Q.shape[1]
     ng = gstart.size
     qd = np.empty(d)
+    q32 = np.empty(d, np.float32)
+    qg = np.zeros(Xp.shape[1], np.float32)
     sq = np.empty(nb)
     best_d = np.empty(k)
     best_r = np.empty(k, np.int64)
@@ -163,6 +204,7 @@ def _search(Q, Xp, Sp, perm, bounds, pdist, glo, ghi, gcen, grad, gstart, gend, 
     full = 0
     for qi in range(Q.shape[0]):
         for j in range(d):
+            q32[j] = Q[qi, j]
             qd[j] = Q[qi, j]
         for b in range(nb):
             s = 0.0
@@ -185,7 +227,9 @@ def _search(Q, Xp, Sp, perm, bounds, pdist, glo, ghi, gcen, grad, gstart, gend, 
                 continue
             if _box_bound(sq, glo, ghi, g) > lim:
                 continue
-            full += _scan(qd, sq, Xp, Sp, perm, bounds, pdist, gdc[g], gstart[g], gend[g], best_d, best_r)
+            for j in range(d):
+                qg[j] = q32[order[g, j]]
+            full += _scan(qd, qg, Xp, perm, inv, g, pdist, gdc[g], gstart[g], gend[g], best_d, best_r)
         for t in range(k):
             if best_r[t] == big:
                 out_rows[qi, t] = -1
@@ -235,8 +279,7 @@ class VFHIndex:
         self._bounds = np.unique(np.r_[np.arange(0, self.dim, block_size), self.dim]).astype(np.int64)
         S = _block_sums(X, self._bounds)
         self._build(S, int(leaf_size))
-        self._X = np.ascontiguousarray(X[self._perm])
-        self._S = np.ascontiguousarray(S[self._perm])
+        self._layout(X)
         self.last_full = 0  # full distances started in the last query call (diagnostic)
 
     def __len__(self) -> int:
@@ -264,6 +307,21 @@ class VFHIndex:
         self._gend = np.array([e for _, e in leaves], np.int64)
         self._pdist = np.zeros(n)
         self._glo, self._ghi, self._gcen, self._grad = self._boxes(S[self._perm], leaves, nb, self._pdist)
+
+    def _layout(self, X: np.ndarray) -> None:
+        # Each group stores its rows with the bins in the order of its mean, heaviest first (zero-padded to
+        # whole chunks), so that the float32 partial sums pass the k-th best distance early.
+        n, d = X.shape
+        ng = self._gstart.size
+        self._order = np.zeros((ng, d), np.int64)
+        self._inv = np.zeros((ng, d), np.int64)
+        self._Xp = np.zeros((n, -(-d // _W) * _W), np.float32)
+        for g in range(ng):
+            rows = X[self._perm[self._gstart[g] : self._gend[g]]]
+            order = np.argsort(-rows.mean(axis=0, dtype=np.float64), kind="stable")
+            self._order[g] = order
+            self._inv[g, order] = np.arange(d)
+            self._Xp[self._gstart[g] : self._gend[g], :d] = rows[:, order]
 
     @staticmethod
     def _boxes(Sp: np.ndarray, ranges: list[tuple[int, int]], nb: int, pdist: np.ndarray):
@@ -315,8 +373,8 @@ class VFHIndex:
         dist = np.full((Q.shape[0], int(k)), np.inf)
         if Q.shape[0] and len(self):
             self.last_full = int(
-                _search(Q, self._X, self._S, self._perm, self._bounds, self._pdist, self._glo, self._ghi,
-                        self._gcen, self._grad, self._gstart, self._gend, int(k), rows, dist)
+                _search(Q, self._Xp, self._perm, self._order, self._inv, self._bounds, self._pdist, self._glo,
+                        self._ghi, self._gcen, self._grad, self._gstart, self._gend, int(k), rows, dist)
             )
         return rows, dist
 

@@ -37,6 +37,7 @@ __all__ = ["VCCSResult", "expand_supervoxels", "select_seeds", "supervoxel_clust
 
 _CELL_MARGIN = 1e-5  # m, seed cells: bound on key and float32 centre rounding in the pruning tests
 _BOUND_EPS = 1e-9  # safety margin over float64 round-off in the distances and the drift sums
+_HISTORY_ENTRIES = 1 << 18  # past centroids kept for the test bounds, all supervoxels together (19 MiB)
 
 
 @dataclass
@@ -323,6 +324,14 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
     bound = np.full(nv, -np.inf)  # per owned voxel: least (test distance - stored distance) + drift
     drift = np.zeros(nh)  # per helper: summed bounds on how much any distance to it has dropped
     prev = np.empty(9)
+    # tighter: the bound from the centroid a test saw straight to the current one (no summed jitter of
+    # a centroid that moves back and forth), for the last n_hist centroids of each helper
+    n_hist = max(2, min(depth + 1, _HISTORY_ENTRIES // max(nh, 1)))
+    hist = np.zeros((nh, n_hist, 9))  # ring of past centroids (version % n_hist); version 0 = zero
+    moved = np.zeros((nh, n_hist))  # bound on the distance drop from that past centroid to the current
+    version = np.zeros(nh, np.int64)
+    rec_slack = np.zeros(nv)  # per owned voxel: its least slack, and its helper's version then
+    rec_version = np.zeros(nv, np.int64)
     for h in range(nh):
         n = seeds[h]
         g = owner[n]
@@ -361,7 +370,9 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
             for j in range(m_c):
                 v = cand[j]
                 own = owner[v] == h  # False for the zombie: no cached bound
-                if own and bound[v] - drift[h] > _BOUND_EPS:
+                if own and bound[v] > -np.inf and (bound[v] - drift[h] > _BOUND_EPS or (
+                        version[h] - rec_version[v] < n_hist
+                        and rec_slack[v] - moved[h, rec_version[v] % n_hist] > _BOUND_EPS)):
                     continue  # every test of v fails by more than h's centroid has moved since
                 slack = np.inf
                 for k in range(ptr[v], ptr[v + 1]):
@@ -403,6 +414,8 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                     changed = True
                 if own and owner[v] == h and slack > -np.inf:
                     bound[v] = slack + drift[h]
+                    rec_slack[v] = slack
+                    rec_version[v] = version[h]
             for j in range(m_c):  # survivors stay candidates
                 v = cand[j]
                 if owner[v] == h and foreign[v] > 0:
@@ -422,6 +435,13 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
             for a in range(6, 9):  # Eigen's normalize() leaves a zero vector alone; NaN stays NaN
                 cent[h, a] = sums[h, a] / ln if ln > 0 else sums[h, a]
             drift[h] += _centroid_move(prev, cent, h, wc, ws, wn, inv_seed)
+            version[h] += 1
+            slot = version[h] % n_hist
+            for a in range(9):
+                hist[h, slot, a] = cent[h, a]
+            moved[h, slot] = 0.0
+            for k in range(max(0, version[h] - n_hist + 1), version[h]):
+                moved[h, k % n_hist] = _centroid_move(hist[h, k % n_hist], cent, h, wc, ws, wn, inv_seed)
         rounds = it
         if used > 8 * nv + 1024:  # compact the candidate pool
             live = 0
