@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from lt_env.schedule import DeclError, Reader
+from lt_env.declare import DeclError, Reader
 
 __all__ = [
     "DAY",

@@ -272,8 +272,8 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
 def _parse_sections(path: Path, raw: dict[str, Any]) -> dict[str, Any]:
     """The long-term change sections, parsed strictly; errors name the scenario file and key path."""
     from lt_env.actors import parse_actors
+    from lt_env.declare import DeclError
     from lt_env.lighting import parse_ageing, parse_lighting
-    from lt_env.schedule import DeclError
 
     out: dict[str, Any] = {}
     try:

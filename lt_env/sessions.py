@@ -2,7 +2,7 @@
 
 A *run* is one long-term experiment: a seed fixes the base layout (which box stands where) and every
 random draw of the schedule. A *session* is one visit of the robot. :class:`SessionManager` owns the
-:class:`~lt_env.schedule.Timeline`, the queue of timed changes of the current session, the actors,
+:class:`~lt_env.timeline.Timeline`, the queue of timed changes of the current session, the actors,
 the lighting and the sensor ageing; the env calls it from ``reset`` and ``step``. The world at the
 start of session ``k`` is a pure function of (scenario, seed, k): it is set from the timeline's state,
 whatever happened before, so jumping to session 5 equals walking through 0..4. Timed changes still
@@ -26,10 +26,10 @@ from lt_env.schedule import (
     Schedule,
     ScheduleError,
     SlotRecord,
-    Timeline,
     load_schedule,
 )
 from lt_env.sensors.depth_noise import D435DepthNoise
+from lt_env.timeline import Timeline
 from lt_env.world.layout import Layout, WorldSpec, pose7, sample_layout, world_spec
 
 __all__ = [

@@ -11,16 +11,18 @@ import yaml
 
 from lt_env.paths import asset_path
 from lt_env.schedule import (
-    ChangeQueue,
     ObjectRecord,
     ScheduleError,
     SlotRecord,
+    load_schedule,
+    parse_schedule,
+)
+from lt_env.timeline import (
+    ChangeQueue,
     Timeline,
     apply,
     changes_for_session,
     due_changes,
-    load_schedule,
-    parse_schedule,
     session_table,
     state_at,
     state_at_session,

@@ -37,7 +37,6 @@ __all__ = ["VCCSResult", "expand_supervoxels", "select_seeds", "supervoxel_clust
 
 _CELL_MARGIN = 1e-5  # m, seed cells: bound on key and float32 centre rounding in the pruning tests
 _BOUND_EPS = 1e-9  # safety margin over float64 round-off in the distances and the drift sums
-_HISTORY_ENTRIES = 1 << 18  # past centroids kept for the test bounds, all supervoxels together (19 MiB)
 
 
 @dataclass
@@ -245,8 +244,8 @@ def _push(pool_v, pool_next, head, h, v, used):
 def _grow(pool_v, pool_next, used, need):
     """Copies of the pool with room for at least ``need`` entries."""
     cap = max(need, 2 * pool_v.shape[0])
-    bigger_v = np.empty(cap, np.int64)
-    bigger_n = np.empty(cap, np.int64)
+    bigger_v = np.empty(cap, np.int32)
+    bigger_n = np.empty(cap, np.int32)
     bigger_v[:used] = pool_v[:used]
     bigger_n[:used] = pool_next[:used]
     return bigger_v, bigger_n
@@ -298,9 +297,9 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
     """
     nv = xyz.shape[0]
     nh = seeds.shape[0]
-    owner = np.full(nv, -1, np.int64)
+    owner = np.full(nv, -1, np.int32)
     dist = np.full(nv, np.inf)
-    foreign = np.zeros(nv, np.int64)
+    foreign = np.zeros(nv, np.int32)
     zombie = np.full(nh, -1, np.int64)  # a duplicated seed stays in the earlier helper's leaf set
     alive = np.ones(nh, np.bool_)
     size = np.zeros(nh, np.int64)
@@ -312,8 +311,8 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
     cent = np.zeros((nh, 9))  # PCL's helpers start with a zero centroid
     last_change = np.zeros(nh, np.int64)
     head = np.full(nh, -1, np.int64)
-    pool_v = np.empty(max(16, 4 * nv, 28 * nh), np.int64)  # seeding pushes at most 27 per seed
-    pool_next = np.empty(pool_v.shape[0], np.int64)
+    pool_v = np.empty(max(16, 4 * nv, 28 * nh), np.int32)  # seeding pushes at most 27 per seed
+    pool_next = np.empty(pool_v.shape[0], np.int32)
     used = 0
     stamp = np.full(nv, -1, np.int64)
     tested = np.full(nv, -1, np.int64)  # turn in which a voxel was last tested, and that test's slack
@@ -324,14 +323,6 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
     bound = np.full(nv, -np.inf)  # per owned voxel: least (test distance - stored distance) + drift
     drift = np.zeros(nh)  # per helper: summed bounds on how much any distance to it has dropped
     prev = np.empty(9)
-    # tighter: the bound from the centroid a test saw straight to the current one (no summed jitter of
-    # a centroid that moves back and forth), for the last n_hist centroids of each helper
-    n_hist = max(2, min(depth + 1, _HISTORY_ENTRIES // max(nh, 1)))
-    hist = np.zeros((nh, n_hist, 9))  # ring of past centroids (version % n_hist); version 0 = zero
-    moved = np.zeros((nh, n_hist))  # bound on the distance drop from that past centroid to the current
-    version = np.zeros(nh, np.int64)
-    rec_slack = np.zeros(nv)  # per owned voxel: its least slack, and its helper's version then
-    rec_version = np.zeros(nv, np.int64)
     for h in range(nh):
         n = seeds[h]
         g = owner[n]
@@ -370,9 +361,7 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
             for j in range(m_c):
                 v = cand[j]
                 own = owner[v] == h  # False for the zombie: no cached bound
-                if own and bound[v] > -np.inf and (bound[v] - drift[h] > _BOUND_EPS or (
-                        version[h] - rec_version[v] < n_hist
-                        and rec_slack[v] - moved[h, rec_version[v] % n_hist] > _BOUND_EPS)):
+                if own and bound[v] - drift[h] > _BOUND_EPS:
                     continue  # every test of v fails by more than h's centroid has moved since
                 slack = np.inf
                 for k in range(ptr[v], ptr[v + 1]):
@@ -414,8 +403,6 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                     changed = True
                 if own and owner[v] == h and slack > -np.inf:
                     bound[v] = slack + drift[h]
-                    rec_slack[v] = slack
-                    rec_version[v] = version[h]
             for j in range(m_c):  # survivors stay candidates
                 v = cand[j]
                 if owner[v] == h and foreign[v] > 0:
@@ -435,21 +422,14 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
             for a in range(6, 9):  # Eigen's normalize() leaves a zero vector alone; NaN stays NaN
                 cent[h, a] = sums[h, a] / ln if ln > 0 else sums[h, a]
             drift[h] += _centroid_move(prev, cent, h, wc, ws, wn, inv_seed)
-            version[h] += 1
-            slot = version[h] % n_hist
-            for a in range(9):
-                hist[h, slot, a] = cent[h, a]
-            moved[h, slot] = 0.0
-            for k in range(max(0, version[h] - n_hist + 1), version[h]):
-                moved[h, k % n_hist] = _centroid_move(hist[h, k % n_hist], cent, h, wc, ws, wn, inv_seed)
         rounds = it
         if used > 8 * nv + 1024:  # compact the candidate pool
             live = 0
             for e in range(used):
                 v = pool_v[e]
                 live += owner[v] >= 0 and foreign[v] > 0
-            new_v = np.empty(max(16, 4 * nv, 2 * live), np.int64)
-            new_n = np.empty(new_v.shape[0], np.int64)
+            new_v = np.empty(max(16, 4 * nv, 2 * live), np.int32)
+            new_n = np.empty(new_v.shape[0], np.int32)
             u2 = 0
             for h in range(nh):
                 e = head[h]

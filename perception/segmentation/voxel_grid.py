@@ -34,7 +34,7 @@ class VoxelGrid:
     point_voxel: np.ndarray  # (N,) int64 voxel of each input point, -1 for non-finite points
     counts: np.ndarray  # (V,) int64 points per voxel
     nbr_ptr: np.ndarray  # (V + 1,) CSR pointers of the 27-neighbourhood (self included)
-    nbr_idx: np.ndarray  # CSR neighbour indices
+    nbr_idx: np.ndarray  # CSR neighbour indices (int32)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -236,7 +236,7 @@ def _grid_csr(order, pairs_a, pairs_b, deg):
     for v in range(nv):
         ptr[v + 1] += ptr[v]
     fill = ptr[:-1].copy()
-    idx = np.empty(ptr[nv], np.int64)
+    idx = np.empty(ptr[nv], np.int32)  # half the memory traffic of int64 in the expansion's hot loops
     for r in range(nv):
         idx[fill[r]] = r
         fill[r] += 1
@@ -293,7 +293,7 @@ def voxelize(
     if not valid.any():
         e3 = np.zeros((0, 3))
         return VoxelGrid(e3, e3.copy(), np.zeros((0, 3), np.int64), np.full(n, -1, np.int64),
-                         np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int64))
+                         np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32))
     origin = _octree_min(lo, hi, res)
     dims = np.floor((hi - origin) / res).astype(np.int64) + 1
     if dims.max() >= (1 << 21) or np.prod(dims.astype(float) + 2) >= 2.0**62:
