@@ -109,23 +109,49 @@ def _row_chi2(sq, M, row):  # pragma: no cover - compiled
     return acc
 
 
-_W = 16  # bins per chunk of the float32 scan; the early-termination test runs once per chunk
+_W = 32  # bins per chunk of the float32 scans (the early-termination test runs once per chunk; vectorises)
 _EPS32 = 1e-4  # relative error bound of a float32 partial sum (terms >= 0: about 5u + n u <= 2e-5 needed)
 _ABS32 = 1e-30  # absolute error bound of the float32 sum (underflowing terms)
 _TINY32 = np.float32(1.1754944e-38)  # smallest normal float32: a zero denominator gives a zero term
 _F32 = {"reassoc", "nsz", "contract"}  # reordered (vectorised) sums only: divisions stay IEEE
 
 
+# The float32 sums below are lower bounds (to _EPS32, _ABS32) of chi2 over the bins in the group's order. A
+# term is d * (d / s) with d / s <= 1, so it cannot overflow; a + b overflowing to inf gives 0, still a bound.
 @njit(cache=True, nogil=True, fastmath=_F32)
-def _chunk32(qg, Xp, p, c):  # pragma: no cover - compiled
-    # A lower bound (to _EPS32, _ABS32) of chi2 over bins c .. c + _W of the group's bin order. The term is
-    # d * (d / s) with d / s <= 1, so it cannot overflow; a + b overflowing to inf gives 0, still a bound.
+def _lb32_row(qg, Xc, off, stride, t32):  # pragma: no cover - compiled
+    # Chunk c of the point is Xc[off + c * stride : ... + _W] (a group stores chunk by chunk, point by point).
     acc = np.float32(0.0)
-    for j in range(c, c + _W):
-        a = qg[j]
-        x = Xp[p, j]
-        d = a - x
-        acc += d * (d / max(a + x, _TINY32))
+    for c in range(qg.size // _W):
+        o = off + c * stride
+        s = np.float32(0.0)
+        for j in range(_W):
+            a = qg[c * _W + j]
+            x = Xc[o + j]
+            d = a - x
+            s += d * (d / max(a + x, _TINY32))
+        acc += s
+        if acc > t32:  # partial sums only grow
+            break
+    return acc
+
+
+@njit(cache=True, nogil=True, fastmath=_F32)
+def _lb32_box(qg, lo, hi, g, t32):  # pragma: no cover - compiled
+    # chi2 to the nearest point of the group's per-bin box (the term grows with |a - x|).
+    acc = np.float32(0.0)
+    lr = lo[g]
+    hr = hi[g]
+    for c in range(0, lr.size, _W):
+        s = np.float32(0.0)
+        for j in range(c, c + _W):
+            a = qg[j]
+            x = min(max(a, lr[j]), hr[j])
+            d = a - x
+            s += d * (d / max(a + x, _TINY32))
+        acc += s
+        if acc > t32:
+            break
     return acc
 
 
@@ -137,12 +163,13 @@ def _thr32(thr):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _exact(qd, Xp, p, inv, g, thr):  # pragma: no cover - compiled
+def _exact(qd, Xc, off, stride, inv, g, thr):  # pragma: no cover - compiled
     # The distance as chi_square sums it (float64, bins in their original order); stops once above thr.
     acc = 0.0
     for j in range(qd.size):
         a = qd[j]
-        x = np.float64(Xp[p, inv[g, j]])
+        pos = inv[g, j]
+        x = np.float64(Xc[off + (pos // _W) * stride + pos % _W])
         t = a + x
         if t > 0.0:
             acc += (a - x) * (a - x) / t
@@ -152,9 +179,9 @@ def _exact(qd, Xp, p, inv, g, thr):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _scan(qd, qg, Xp, perm, inv, g, pdist, dc, begin, end, best_d, best_r):  # pragma: no cover
+def _scan(qd, qg, Xc, perm, inv, g, pdist, dc, begin, end, best_d, best_r):  # pragma: no cover
     k = best_d.size
-    nch = Xp.shape[1] // _W
+    stride = (end - begin) * _W
     full = 0
     thr = np.inf
     t32 = np.float32(np.inf)
@@ -165,15 +192,11 @@ def _scan(qd, qg, Xp, perm, inv, g, pdist, dc, begin, end, best_d, best_r):  # p
         piv = dc - pdist[p]
         if piv * piv > thr * (1.0 + _REL_SLACK) + _ABS_SLACK:  # triangle inequality around the centroid
             continue
-        acc = np.float32(0.0)
-        for c in range(nch):  # float32 partial sums, heaviest bins of the group first: a lower bound
-            acc += _chunk32(qg, Xp, p, c * _W)
-            if acc > t32:
-                break
-        if acc > t32:
+        off = begin * qg.size + (p - begin) * _W
+        if _lb32_row(qg, Xc, off, stride, t32) > t32:  # float32 partial sums, heaviest bins of the group first
             continue
         full += 1
-        dist = _exact(qd, Xp, p, inv, g, thr)
+        dist = _exact(qd, Xc, off, stride, inv, g, thr)
         if dist > thr:
             continue
         r = perm[p]
@@ -189,13 +212,14 @@ def _scan(qd, qg, Xp, perm, inv, g, pdist, dc, begin, end, best_d, best_r):  # p
 
 
 @njit(cache=True, nogil=True)
-def _search(Q, Xp, perm, order, inv, bounds, pdist, glo, ghi, gcen, grad, gstart, gend, k, out_rows, out_dist):
+def _search(Q, Xc, perm, order, inv, blo, bhi, bounds, pdist, glo, ghi, gcen, grad, gstart, gend, k,
+            out_rows, out_dist):  # pragma: no cover - compiled
     nb = bounds.size - 1
     d = Q.shape[1]
     ng = gstart.size
     qd = np.empty(d)
     q32 = np.empty(d, np.float32)
-    qg = np.zeros(Xp.shape[1], np.float32)
+    qg = np.zeros(blo.shape[1], np.float32)
     sq = np.empty(nb)
     best_d = np.empty(k)
     best_r = np.empty(k, np.int64)
@@ -229,7 +253,9 @@ def _search(Q, Xp, perm, order, inv, bounds, pdist, glo, ghi, gcen, grad, gstart
                 continue
             for j in range(d):
                 qg[j] = q32[order[g, j]]
-            full += _scan(qd, qg, Xp, perm, inv, g, pdist, gdc[g], gstart[g], gend[g], best_d, best_r)
+            if _lb32_box(qg, blo, bhi, g, _thr32(best_d[k - 1])) > _thr32(best_d[k - 1]):  # the per-bin box
+                continue
+            full += _scan(qd, qg, Xc, perm, inv, g, pdist, gdc[g], gstart[g], gend[g], best_d, best_r)
         for t in range(k):
             if best_r[t] == big:
                 out_rows[qi, t] = -1
@@ -309,19 +335,27 @@ class VFHIndex:
         self._glo, self._ghi, self._gcen, self._grad = self._boxes(S[self._perm], leaves, nb, self._pdist)
 
     def _layout(self, X: np.ndarray) -> None:
-        # Each group stores its rows with the bins in the order of its mean, heaviest first (zero-padded to
-        # whole chunks), so that the float32 partial sums pass the k-th best distance early.
+        # Each group stores its rows with the bins in the order of its mean, heaviest first, zero-padded to
+        # whole chunks, chunk by chunk (all its rows' first chunk, then their second, ...): the float32 partial
+        # sums pass the k-th best distance early, and a scan of a group reads memory in sequence.
         n, d = X.shape
         ng = self._gstart.size
+        dp = -(-d // _W) * _W
         self._order = np.zeros((ng, d), np.int64)
         self._inv = np.zeros((ng, d), np.int64)
-        self._Xp = np.zeros((n, -(-d // _W) * _W), np.float32)
+        self._blo = np.zeros((ng, dp), np.float32)  # per-bin box of each group, in its bin order
+        self._bhi = np.zeros((ng, dp), np.float32)
+        self._Xc = np.zeros(n * dp, np.float32)
         for g in range(ng):
-            rows = X[self._perm[self._gstart[g] : self._gend[g]]]
+            b, e = self._gstart[g], self._gend[g]
+            rows = X[self._perm[b:e]]
             order = np.argsort(-rows.mean(axis=0, dtype=np.float64), kind="stable")
             self._order[g] = order
             self._inv[g, order] = np.arange(d)
-            self._Xp[self._gstart[g] : self._gend[g], :d] = rows[:, order]
+            grp = np.zeros((e - b, dp), np.float32)
+            grp[:, :d] = rows[:, order]
+            self._blo[g], self._bhi[g] = grp.min(axis=0), grp.max(axis=0)
+            self._Xc[b * dp : e * dp] = grp.reshape(e - b, dp // _W, _W).transpose(1, 0, 2).ravel()
 
     @staticmethod
     def _boxes(Sp: np.ndarray, ranges: list[tuple[int, int]], nb: int, pdist: np.ndarray):
@@ -373,8 +407,9 @@ class VFHIndex:
         dist = np.full((Q.shape[0], int(k)), np.inf)
         if Q.shape[0] and len(self):
             self.last_full = int(
-                _search(Q, self._Xp, self._perm, self._order, self._inv, self._bounds, self._pdist, self._glo,
-                        self._ghi, self._gcen, self._grad, self._gstart, self._gend, int(k), rows, dist)
+                _search(Q, self._Xc, self._perm, self._order, self._inv, self._blo, self._bhi, self._bounds,
+                        self._pdist, self._glo, self._ghi, self._gcen, self._grad, self._gstart, self._gend, int(k),
+                        rows, dist)
             )
         return rows, dist
 

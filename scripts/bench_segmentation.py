@@ -1,9 +1,13 @@
-"""Benchmark the segmenters on 640x480 frames (a synthetic shelf frame and the rendered env frame of
-tests/data): per-stage medians, Hz, overlap with ground truth, and ratios to baselines measured in the
-same run.
+"""Benchmark the segmenters on 640x480 frames (a synthetic shelf frame, the noise-free env frame of
+tests/data and the noisy reference frame of scripts/bench_perception.py): per-stage medians, Hz, overlap
+with ground truth, and ratios to baselines measured in the same run.
 
 Usage: NUMBA_NUM_THREADS=1 taskset -c 0 python scripts/bench_segmentation.py [--repeats 7] [--seed 0]
-           [--baseline DIR]
+           [--baseline DIR] [--frames NAME ...] [--cache out/bench_reference_frame.npz]
+
+The noisy frame is the env's faithful default (D435 depth noise on, top camera, ``reset(seed=0)``) cut
+at 4 m as in bench_perception; it is rendered once and cached in ``--cache`` (needs the env to render).
+``--frames`` picks frames by key: shelf, env, noisy (default all).
 
 ``--baseline DIR``: a copy of ``perception/segmentation`` (e.g. ``cp -r perception/segmentation
 /tmp/seg_before``) whose ``SupervoxelSegmenter`` is timed in the same run, interleaved with the current
@@ -28,6 +32,7 @@ from perception.segmentation.synthetic import shelf_scene
 
 THESIS_HZ = 0.402  # PCL pipeline of the thesis, best parameters (section 4.2)
 ENV_FRAME = Path(__file__).resolve().parents[1] / "tests" / "data" / "seg_env_frame.npz"
+NOISY_MAX_DEPTH = 4.0  # m, the distance cutoff of bench_perception's pipeline config
 
 
 def overlap(labels: np.ndarray, gt: np.ndarray) -> tuple[float, int, int]:
@@ -59,14 +64,25 @@ def load_baseline(path: Path):
     return module
 
 
-def frames(seed: int) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    pts, cols, gt = shelf_scene(np.random.default_rng(seed))
-    out = {"synthetic shelf": (pts, cols, gt)}
-    if ENV_FRAME.is_file():
+def frames(seed: int, which: list[str], cache: Path) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(points, colours, ground truth) of the chosen frames, by display name."""
+    out = {}
+    if "shelf" in which:
+        out["synthetic shelf"] = shelf_scene(np.random.default_rng(seed))
+    if "env" in which and ENV_FRAME.is_file():
         f = np.load(ENV_FRAME)
         c = from_rgbd(f["rgb"], f["depth_mm"].astype(np.float64) / 1000.0, f["K"])
-        out["env frame (LTWarehouse-v0, seed 0)"] = (
+        out["env frame (LTWarehouse-v0, seed 0, no depth noise)"] = (
             c.points.astype(np.float32), c.colors, f["gt"][c.pixels[:, 1], c.pixels[:, 0]].astype(np.int64))
+    if "noisy" in which:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from bench_perception import load_frame  # renders the frame once if the cache is missing
+
+        f = load_frame(cache, False)
+        c = from_rgbd(f["rgb"], f["depth"], f["K"], max_depth=NOISY_MAX_DEPTH)
+        out[f"noisy reference frame (D435 depth noise, <= {NOISY_MAX_DEPTH:g} m)"] = (
+            c.points.astype(np.float32), c.colors,
+            f["instances"][c.pixels[:, 1], c.pixels[:, 0]].astype(np.int64))
     return out
 
 
@@ -93,9 +109,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--baseline", type=Path, default=None, help="copy of perception/segmentation to compare")
+    ap.add_argument("--frames", nargs="+", choices=["shelf", "env", "noisy"], default=["shelf", "env", "noisy"])
+    ap.add_argument("--cache", type=Path, default=Path("out/bench_reference_frame.npz"),
+                    help="noisy reference frame (written by bench_perception / rendered here if missing)")
     args = ap.parse_args()
     base_mod = load_baseline(args.baseline) if args.baseline else None
-    for fname, (pts, cols, gt) in frames(args.seed).items():
+    for fname, (pts, cols, gt) in frames(args.seed, args.frames, args.cache).items():
         print(f"\n=== {fname}: {int(np.isfinite(pts[:, 0]).sum())} points, {len(np.unique(gt[gt >= 0]))} objects")
         configs = {
             "supervoxel (thesis defaults)": {},

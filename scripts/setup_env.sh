@@ -4,6 +4,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+# PyBullet's EGL renderer (one of the two the env measures and picks from) needs libEGL and Mesa: best effort.
+if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null && ! ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1'; then
+  echo "[setup] installing libegl1 and Mesa (optional: PyBullet's EGL renderer)"
+  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libgl1-mesa-dri >/dev/null) \
+    || echo "[setup] warning: could not install libegl1/Mesa; the env will render with TinyRenderer"
+fi
 if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
   if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
     echo "[setup] installing libusb-1.0-0 (needed by open3d)"

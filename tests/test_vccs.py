@@ -195,3 +195,23 @@ def test_adjacency_bitmap_equals_sorted_unique_pairs(boxes) -> None:
                             np.zeros(0, np.int64))
     np.testing.assert_array_equal(got, expected)
     assert len(expected) > k  # a real graph, not a chain
+
+
+@pytest.mark.parametrize(("noise", "seed_res"), [(0.0, 0.15), (0.01, 0.2), (0.02, 0.3)])
+def test_expansion_shortcuts_are_exact(noise: float, seed_res: float) -> None:
+    """Cached bounds, once-per-turn and spatial-only tests give what full tests give, also with depth
+    noise that makes the cloud volumetric (boundary voxels flip owner until the last round)."""
+    from perception.segmentation.vccs import expand_supervoxels, select_seeds
+
+    rng = np.random.default_rng(5)
+    pts, cols, _ = two_boxes_scene(rng)
+    pts = pts + rng.normal(0.0, noise, size=pts.shape) * pts[:, 2:3] ** 2
+    g = voxelize(pts, cols.astype(np.float32), 0.015)
+    normals = compute_voxel_normals(g)
+    seeds = select_seeds(g.xyz, 0.015, seed_res)
+    depth = int(np.float32(1.8) * np.float32(seed_res) / np.float32(0.015))
+    args = (seeds, g.xyz, g.rgb, normals, g.nbr_ptr, g.nbr_idx, 0.2, 0.4, 1.0, float(np.float32(seed_res)), depth)
+    fast, full = expand_supervoxels(*args, True), expand_supervoxels(*args, False)
+    for a, b in zip(fast, full):
+        np.testing.assert_array_equal(a, b)
+    assert len(seeds) > 4 and (fast[0] >= 0).mean() > 0.5  # a real expansion (noise isolates some voxels)

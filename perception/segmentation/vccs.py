@@ -17,8 +17,9 @@ supervoxel keeps a list of those; a supervoxel whose voxel set did not change si
 previous round is skipped (its test cannot succeed, stored distances only decrease); the loop stops
 after a round without any change; a spatial term alone at or above the stored distance ends a test;
 a voxel whose every test failed by a margin larger than its supervoxel's centroid has since moved
-(triangle inequality on each term, summed as a per-supervoxel drift) is not tested again until one of
-its neighbours changes owner. Seed search scans a neighbouring seed cell only when it can hold a nearer
+(triangle inequality on each term, summed as a per-supervoxel drift) is not tested again until a
+neighbour leaves its supervoxel; a voxel next to several of a supervoxel's voxels is tested once per
+turn (same centroid, same stored distance). Seed search scans a neighbouring seed cell only when it can hold a nearer
 voxel (or one within the radius). Voxels no seed reaches keep label -1 (PCL's 0). Distances are in
 float64 (PCL: float32).
 """
@@ -288,12 +289,14 @@ def _add(sums, h, sign, feat, n):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):
+def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, prune=True):
     """PCL ``createSupervoxelHelpers`` + ``expandSupervoxels``.
 
     Only voxels with a neighbour their supervoxel does not own (``foreign`` > 0) can steal, so each
     supervoxel keeps a candidate list of those; PCL's visiting order and stealing rule are unchanged.
-    Returns (owner per voxel, alive, zombie, centroid xyz, rgb, normal, rounds).
+    ``prune=False`` computes every test in full (no cached bounds, repeated or partial tests): for
+    checking that those shortcuts do not change the result. Returns (owner per voxel, alive, zombie,
+    centroid xyz, rgb, normal, rounds).
     """
     nv = xyz.shape[0]
     nh = seeds.shape[0]
@@ -361,14 +364,14 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
             for j in range(m_c):
                 v = cand[j]
                 own = owner[v] == h  # False for the zombie: no cached bound
-                if own and bound[v] - drift[h] > _BOUND_EPS:
+                if prune and own and bound[v] - drift[h] > _BOUND_EPS:
                     continue  # every test of v fails by more than h's centroid has moved since
                 slack = np.inf
                 for k in range(ptr[v], ptr[v + 1]):
                     n = idx[k]
                     if owner[n] == h:
                         continue
-                    if tested[n] == turn:  # failed earlier in this turn: same centroid, same outcome
+                    if prune and tested[n] == turn:  # failed earlier this turn: same outcome
                         slack = min(slack, tslack[n])
                         continue
                     tested[n] = turn
@@ -376,7 +379,7 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                     dy = cent[h, 1] - feat[n, 1]
                     dz = cent[h, 2] - feat[n, 2]
                     spatial = np.sqrt(dx * dx + dy * dy + dz * dz) * inv_seed * ws
-                    if spatial >= dist[n]:
+                    if prune and spatial >= dist[n]:
                         tslack[n] = spatial - dist[n]
                         slack = min(slack, tslack[n])
                         continue  # the other terms are >= 0 (or NaN): no steal, as with the full sum
@@ -531,7 +534,7 @@ def supervoxel_clustering(
     owner, alive, zombie, cx, cr, cn, rounds = expand_supervoxels(
         seeds, grid.xyz, grid.rgb, normals, grid.nbr_ptr, grid.nbr_idx,
         float(color_importance), float(spatial_importance), float(normal_importance),
-        float(np.float32(seed_resolution)), depth,
+        float(np.float32(seed_resolution)), depth, True,
     )
     t4 = time.perf_counter()
     # compact labels in PCL label order
