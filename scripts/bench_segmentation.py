@@ -5,13 +5,15 @@ with ground truth, and ratios to baselines measured in the same run.
 Usage: NUMBA_NUM_THREADS=1 taskset -c 0 python scripts/bench_segmentation.py [--repeats 7] [--seed 0]
            [--baseline DIR] [--frames NAME ...] [--cache out/bench_reference_frame.npz]
 
-The noisy frame is the env's faithful default (D435 depth noise on, top camera, ``reset(seed=0)``) cut
-at 4 m as in bench_perception; it is rendered once and cached in ``--cache`` (needs the env to render).
+The noisy frame is reference_experiment's stored frame (top camera at its start pose, ``reset(seed=0)``,
+the env's default D435 depth noise on) cut at 4 m as in bench_perception; it is rendered once and cached
+in ``--cache`` (needs the env to render).
 ``--frames`` picks frames by key: shelf, env, noisy (default all).
 
 ``--baseline DIR``: a copy of ``perception/segmentation`` (e.g. ``cp -r perception/segmentation
 /tmp/seg_before``) whose ``SupervoxelSegmenter`` is timed in the same run, interleaved with the current
-one, for a before/after comparison per stage.
+one, for a before/after comparison per stage (a copy that another script imported under another module
+name carries numba caches that fail to load here: remove its ``__pycache__`` first).
 """
 
 from __future__ import annotations

@@ -212,6 +212,6 @@ def test_expansion_shortcuts_are_exact(noise: float, seed_res: float) -> None:
     depth = int(np.float32(1.8) * np.float32(seed_res) / np.float32(0.015))
     args = (seeds, g.xyz, g.rgb, normals, g.nbr_ptr, g.nbr_idx, 0.2, 0.4, 1.0, float(np.float32(seed_res)), depth)
     fast, full = expand_supervoxels(*args, True), expand_supervoxels(*args, False)
-    for a, b in zip(fast, full):
+    for a, b in zip(fast, full, strict=True):
         np.testing.assert_array_equal(a, b)
     assert len(seeds) > 4 and (fast[0] >= 0).mean() > 0.5  # a real expansion (noise isolates some voxels)

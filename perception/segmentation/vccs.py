@@ -19,9 +19,9 @@ after a round without any change; a spatial term alone at or above the stored di
 a voxel whose every test failed by a margin larger than its supervoxel's centroid has since moved
 (triangle inequality on each term, summed as a per-supervoxel drift) is not tested again until a
 neighbour leaves its supervoxel; a voxel next to several of a supervoxel's voxels is tested once per
-turn (same centroid, same stored distance). Seed search scans a neighbouring seed cell only when it can hold a nearer
-voxel (or one within the radius). Voxels no seed reaches keep label -1 (PCL's 0). Distances are in
-float64 (PCL: float32).
+turn (same centroid, same stored distance). Seed search scans a neighbouring seed cell only when it
+can hold a nearer voxel (or one within the radius). Voxels no seed reaches keep label -1 (PCL's 0).
+Distances are in float64 (PCL: float32).
 """
 
 from __future__ import annotations
