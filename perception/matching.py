@@ -4,7 +4,7 @@ Distance (as FLANN's ``ChiSquareDistance``):
 ``chi2(a, b) = sum over bins with a + b > 0 of (a - b)^2 / (a + b)``, summed in float64 in bin order.
 Descriptors must be finite and non-negative (histograms).
 
-The search is exact (not FLANN's approximate kd-tree). It prunes with two lower bounds, both valid for
+The search is exact (not FLANN's approximate kd-tree). It prunes with lower bounds, all valid for
 non-negative vectors:
 
 * block sums: with A_B, B_B the sums of ``block_size`` consecutive bins,
@@ -12,15 +12,21 @@ non-negative vectors:
   of block sums the bound is taken at the clamped (nearest) value;
 * triangle inequality: ``sqrt(chi2)`` is a metric (the square root of the triangular discrimination,
   Le Cam), so on block sums ``chi2 >= (d(q, c) - d(c, x))^2`` for a group centroid c (per point, O(1)), and
-  ``>= (d(q, c) - radius)^2`` for the whole group.
+  ``>= (d(q, c) - radius)^2`` for the whole group;
+* per-bin box: chi2 to the nearest point of a group's box of bins (the term grows with ``|a - x|``);
+* partial sums: every term is >= 0, so a sum over some bins bounds the distance. They are summed in float32
+  (vectorised, any order) over the bins in the order of the group's mean, heaviest first, and checked every
+  32 bins; the float32 sum is within a relative ``_EPS32`` (and ``_ABS32``) of the exact one, which the
+  pruning test allows for.
 
-Stored descriptors are grouped by the leaves of a 2-means tree over block sums. Per query, the group of
-nearest centroid is scanned first, then the others in storage order, each skipped when its ball or box
-bound exceeds the current k-th best distance; in a group, points are skipped by their O(1) centroid bound
-or their block-sum bound, and the rest get the full distance, stopped once the running sum exceeds the
-k-th best. Worst case (no structure, e.g. uniform random data) it degrades to a brute force that is still
-exact and about 4-14x faster than plain numpy. Results equal a brute-force sort by (distance, stored
-row): ties are broken by the lower stored row (the order of ``descriptors`` given to :class:`VFHIndex`).
+Stored descriptors are grouped by the leaves of a 2-means tree over block sums, and runs of consecutive
+leaves form super-groups that share a bin order and prune all their groups at once. Per query, the group of
+nearest centroid (in the super-group of nearest centroid) is scanned first; then the groups whose bounds
+pass its k-th best, in increasing order of bound. Points that no bound prunes get the exact distance, as
+:func:`chi_square` sums it (float64, bins in order), stopped once above the k-th best. Worst case (no
+structure, e.g. uniform random data) it degrades to a brute force that is still exact and faster than plain
+numpy. Results equal a brute-force sort by (distance, stored row): ties are broken by the lower stored row
+(the order of ``descriptors`` given to :class:`VFHIndex`).
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ __all__ = ["VFHIndex", "chi_square", "brute_force_query", "DEFAULT_THRESHOLD"]
 DEFAULT_THRESHOLD = 100.0  # chi-square distance above which a match is rejected (thesis, 4.2)
 _REL_SLACK = 1e-6  # pruning slack against the rounding of the (fastmath) lower bounds
 _ABS_SLACK = 1e-12
+_SUPER = 4  # groups per super-group (at most, in rows: _SUPER * leaf_size)
 
 
 def _check_descriptors(descriptors: object, name: str, dim: int | None = None) -> np.ndarray:
@@ -113,22 +120,55 @@ _W = 32  # bins per chunk of the float32 scans (the early-termination test runs 
 _EPS32 = 1e-4  # relative error bound of a float32 partial sum (terms >= 0: about 5u + n u <= 2e-5 needed)
 _ABS32 = 1e-30  # absolute error bound of the float32 sum (underflowing terms)
 _TINY32 = np.float32(1.1754944e-38)  # smallest normal float32: a zero denominator gives a zero term
-_F32 = {"reassoc", "nsz", "contract"}  # reordered (vectorised) sums only: divisions stay IEEE
+_DMAX32 = np.float32(2.0**63)  # |a - x| clamped here: even as d * d / s (how LLVM may reorder it) no overflow
+_F32 = {"reassoc", "nsz", "contract"}  # reordered (vectorised) sums; LLVM may also fold d * (d / s)
 
 
 # The float32 sums below are lower bounds (to _EPS32, _ABS32) of chi2 over the bins in the group's order. A
-# term is d * (d / s) with d / s <= 1, so it cannot overflow; a + b overflowing to inf gives 0, still a bound.
+# term is min(|a - x|, 2^63)^2 / max(a + x, tiny) <= the exact term, and finite: a + x overflowing to inf
+# gives 0, still a bound; a partial sum overflowing to inf exceeds every finite _thr32.
 @njit(cache=True, nogil=True, fastmath=_F32)
-def _lb32_row(qg, Xc, off, stride, t32):  # pragma: no cover - compiled
-    # Chunk c of the point is Xc[off + c * stride : ... + _W] (a group stores chunk by chunk, point by point).
-    acc = np.float32(0.0)
-    for c in range(qg.size // _W):
+def _lb32_first(qg, Xc, begin, end, out, t32):  # pragma: no cover - compiled
+    # The first chunk of all the group's rows (contiguous in memory) in one loop, then the second chunk of
+    # those still at most t32.
+    if qg.size == 0:
+        out[: end - begin] = 0.0
+        return
+    o = begin * qg.size
+    for i in range(end - begin):
+        s = np.float32(0.0)
+        for j in range(_W):
+            a = qg[j]
+            x = Xc[o + j]
+            d = min(abs(a - x), _DMAX32)
+            s += d * (d / max(a + x, _TINY32))
+        out[i] = s
+        o += _W
+    if qg.size > _W:
+        for i in range(end - begin):
+            if out[i] > t32:
+                continue
+            o = begin * qg.size + (end - begin + i) * _W
+            s = np.float32(0.0)
+            for j in range(_W):
+                a = qg[_W + j]
+                x = Xc[o + j]
+                d = min(abs(a - x), _DMAX32)
+                s += d * (d / max(a + x, _TINY32))
+            out[i] += s
+
+
+@njit(cache=True, nogil=True, fastmath=_F32)
+def _lb32_row(qg, Xc, off, stride, acc, t32):  # pragma: no cover - compiled
+    # Chunk c of the point is Xc[off + c * stride : ... + _W] (a group stores chunk by chunk, point by point);
+    # acc holds the sum of chunks 0 and 1.
+    for c in range(2, qg.size // _W):
         o = off + c * stride
         s = np.float32(0.0)
         for j in range(_W):
             a = qg[c * _W + j]
             x = Xc[o + j]
-            d = a - x
+            d = min(abs(a - x), _DMAX32)
             s += d * (d / max(a + x, _TINY32))
         acc += s
         if acc > t32:  # partial sums only grow
@@ -147,7 +187,7 @@ def _lb32_box(qg, lo, hi, g, t32):  # pragma: no cover - compiled
         for j in range(c, c + _W):
             a = qg[j]
             x = min(max(a, lr[j]), hr[j])
-            d = a - x
+            d = min(abs(a - x), _DMAX32)
             s += d * (d / max(a + x, _TINY32))
         acc += s
         if acc > t32:
@@ -163,12 +203,12 @@ def _thr32(thr):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _exact(qd, Xc, off, stride, inv, g, thr):  # pragma: no cover - compiled
+def _exact(qd, Xc, off, stride, inv, u, thr):  # pragma: no cover - compiled
     # The distance as chi_square sums it (float64, bins in their original order); stops once above thr.
     acc = 0.0
     for j in range(qd.size):
         a = qd[j]
-        pos = inv[g, j]
+        pos = inv[u, j]
         x = np.float64(Xc[off + (pos // _W) * stride + pos % _W])
         t = a + x
         if t > 0.0:
@@ -179,8 +219,9 @@ def _exact(qd, Xc, off, stride, inv, g, thr):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _scan(qd, qg, Xc, perm, inv, g, pdist, dc, begin, end, best_d, best_r):  # pragma: no cover
+def _scan(qd, qg, Xc, perm, inv, u, pdist, dc, begin, end, best_d, best_r, buf0):  # pragma: no cover
     k = best_d.size
+    _lb32_first(qg, Xc, begin, end, buf0, _thr32(best_d[k - 1]))
     stride = (end - begin) * _W
     full = 0
     thr = np.inf
@@ -189,14 +230,17 @@ def _scan(qd, qg, Xc, perm, inv, g, pdist, dc, begin, end, best_d, best_r):  # p
         if best_d[k - 1] != thr:
             thr = best_d[k - 1]
             t32 = _thr32(thr)
+        acc = buf0[p - begin]
+        if acc > t32:  # float32 partial sums, heaviest bins first
+            continue
         piv = dc - pdist[p]
         if piv * piv > thr * (1.0 + _REL_SLACK) + _ABS_SLACK:  # triangle inequality around the centroid
             continue
         off = begin * qg.size + (p - begin) * _W
-        if _lb32_row(qg, Xc, off, stride, t32) > t32:  # float32 partial sums, heaviest bins of the group first
+        if _lb32_row(qg, Xc, off, stride, acc, t32) > t32:
             continue
         full += 1
-        dist = _exact(qd, Xc, off, stride, inv, g, thr)
+        dist = _exact(qd, Xc, off, stride, inv, u, thr)
         if dist > thr:
             continue
         r = perm[p]
@@ -212,18 +256,42 @@ def _scan(qd, qg, Xc, perm, inv, g, pdist, dc, begin, end, best_d, best_r):  # p
 
 
 @njit(cache=True, nogil=True)
-def _search(Q, Xc, perm, order, inv, blo, bhi, bounds, pdist, glo, ghi, gcen, grad, gstart, gend, k,
-            out_rows, out_dist):  # pragma: no cover - compiled
+def _visit(g, u, qd, qg, Xc, perm, inv, blo, bhi, pdist, dc, gstart, gend, best_d, best_r, buf0):  # pragma: no cover
+    t32 = _thr32(best_d[best_d.size - 1])
+    if _lb32_box(qg, blo, bhi, g, t32) > t32:  # the group's per-bin box
+        return 0
+    return _scan(qd, qg, Xc, perm, inv, u, pdist, dc, gstart[g], gend[g], best_d, best_r, buf0)
+
+
+@njit(cache=True, nogil=True)
+def _in_order(qcache, stamp, u, qi, q32, order):  # pragma: no cover - compiled
+    # The query in super-group u's bin order, computed once per query.
+    if stamp[u] != qi:
+        stamp[u] = qi
+        for j in range(q32.size):
+            qcache[u, j] = q32[order[u, j]]
+    return qcache[u]
+
+
+@njit(cache=True, nogil=True)
+def _search(Q, Xc, perm, order, inv, blo, bhi, bounds, pdist, glo, ghi, gcen, grad, gstart, gend, gsup,
+            slo, shi, scen, srad, sfirst, k, out_rows, out_dist):  # pragma: no cover - compiled
     nb = bounds.size - 1
     d = Q.shape[1]
     ng = gstart.size
+    ns = sfirst.size - 1
     qd = np.empty(d)
     q32 = np.empty(d, np.float32)
-    qg = np.zeros(blo.shape[1], np.float32)
+    qcache = np.zeros((ns, blo.shape[1]), np.float32)  # the query in each super-group's bin order
+    stamp = np.full(ns, -1, np.int64)
     sq = np.empty(nb)
     best_d = np.empty(k)
     best_r = np.empty(k, np.int64)
     gdc = np.empty(ng)
+    sdc = np.empty(ns)
+    cand = np.empty(ng, np.int64)
+    cand_lb = np.empty(ng)
+    buf0 = np.empty(np.max(gend - gstart), np.float32)
     big = perm.size + 1
     full = 0
     for qi in range(Q.shape[0]):
@@ -238,24 +306,47 @@ def _search(Q, Xc, perm, order, inv, blo, bhi, bounds, pdist, glo, ghi, gcen, gr
         for t in range(k):
             best_d[t] = np.inf
             best_r[t] = big
-        for g in range(ng):
+        for u in range(ns):
+            sdc[u] = np.sqrt(_row_chi2(sq, scen, u))
+        # Best first: the group of nearest centroid in the super-group of nearest centroid sets a tight k-th
+        # best; then the groups whose bounds pass it, in increasing order of bound, stopping at the first
+        # bound above the k-th best. A super-group (consecutive groups of the tree) prunes all its groups.
+        u0 = np.argmin(sdc)
+        g0 = sfirst[u0]
+        for g in range(sfirst[u0], sfirst[u0 + 1]):
             gdc[g] = np.sqrt(_row_chi2(sq, gcen, g))
-        first = np.argmin(gdc)  # the group of nearest centroid first sets a tight k-th best; then in order
-        for step in range(ng + 1):
-            g = first if step == 0 else step - 1
-            if step > 0 and g == first:
+            if gdc[g] < gdc[g0]:
+                g0 = g
+        qg = _in_order(qcache, stamp, u0, qi, q32, order)
+        full += _visit(g0, u0, qd, qg, Xc, perm, inv, blo, bhi, pdist, gdc[g0], gstart, gend, best_d, best_r, buf0)
+        lim = best_d[k - 1] * (1.0 + _REL_SLACK) + _ABS_SLACK
+        m = 0
+        for u in range(ns):
+            ball = sdc[u] - srad[u]
+            if (ball > 0.0 and ball * ball > lim) or _box_bound(sq, slo, shi, u) > lim:
                 continue
-            lim = best_d[k - 1] * (1.0 + _REL_SLACK) + _ABS_SLACK
-            ball = gdc[g] - grad[g]
-            if ball > 0.0 and ball * ball > lim:  # the group's ball, then its box of block sums
-                continue
-            if _box_bound(sq, glo, ghi, g) > lim:
-                continue
-            for j in range(d):
-                qg[j] = q32[order[g, j]]
-            if _lb32_box(qg, blo, bhi, g, _thr32(best_d[k - 1])) > _thr32(best_d[k - 1]):  # the per-bin box
-                continue
-            full += _scan(qd, qg, Xc, perm, inv, g, pdist, gdc[g], gstart[g], gend[g], best_d, best_r)
+            for g in range(sfirst[u], sfirst[u + 1]):
+                if g == g0:
+                    continue
+                gdc[g] = np.sqrt(_row_chi2(sq, gcen, g))
+                ball = gdc[g] - grad[g]
+                lb = ball * ball if ball > 0.0 else 0.0  # the group's ball, then its box of block sums
+                if lb > lim:
+                    continue
+                lb = max(lb, _box_bound(sq, glo, ghi, g))
+                if lb > lim:
+                    continue
+                cand[m] = g
+                cand_lb[m] = lb
+                m += 1
+        by_bound = np.argsort(cand_lb[:m])
+        for i in range(m):
+            if cand_lb[by_bound[i]] > best_d[k - 1] * (1.0 + _REL_SLACK) + _ABS_SLACK:
+                break
+            g = cand[by_bound[i]]
+            qg = _in_order(qcache, stamp, gsup[g], qi, q32, order)
+            full += _visit(g, gsup[g], qd, qg, Xc, perm, inv, blo, bhi, pdist, gdc[g], gstart, gend, best_d, best_r,
+                           buf0)
         for t in range(k):
             if best_r[t] == big:
                 out_rows[qi, t] = -1
@@ -287,7 +378,7 @@ class VFHIndex:
         ids: np.ndarray,
         *,
         block_size: int = 8,
-        leaf_size: int = 64,
+        leaf_size: int = 256,
     ):
         X = _check_descriptors(descriptors, "descriptors")
         id_arr = np.asarray(ids)
@@ -305,7 +396,9 @@ class VFHIndex:
         self._bounds = np.unique(np.r_[np.arange(0, self.dim, block_size), self.dim]).astype(np.int64)
         S = _block_sums(X, self._bounds)
         self._build(S, int(leaf_size))
-        self._layout(X)
+        self._S = S[self._perm]
+        self._layout(X, _SUPER * int(leaf_size))
+        del self._S
         self.last_full = 0  # full distances started in the last query call (diagnostic)
 
     def __len__(self) -> int:
@@ -334,28 +427,40 @@ class VFHIndex:
         self._pdist = np.zeros(n)
         self._glo, self._ghi, self._gcen, self._grad = self._boxes(S[self._perm], leaves, nb, self._pdist)
 
-    def _layout(self, X: np.ndarray) -> None:
-        # Each group stores its rows with the bins in the order of its mean, heaviest first, zero-padded to
-        # whole chunks, chunk by chunk (all its rows' first chunk, then their second, ...): the float32 partial
-        # sums pass the k-th best distance early, and a scan of a group reads memory in sequence.
+    def _layout(self, X: np.ndarray, super_size: int) -> None:
+        # Consecutive groups (tree neighbours) of at most super_size rows form a super-group, with its own
+        # bounds and bin order: the order of its mean, heaviest first. Its rows are stored with the bins in
+        # that order, zero-padded to whole chunks, each group chunk by chunk (all its rows' first chunk, then
+        # their second, ...): the float32 partial sums pass the k-th best early and a scan reads in sequence.
         n, d = X.shape
         ng = self._gstart.size
         dp = -(-d // _W) * _W
-        self._order = np.zeros((ng, d), np.int64)
-        self._inv = np.zeros((ng, d), np.int64)
+        first = [0]
+        for g in range(1, ng):
+            if self._gend[g] - self._gstart[first[-1]] > super_size:
+                first.append(g)
+        self._sfirst = np.array([*first, ng] if ng else [0], np.int64)
+        ns = self._sfirst.size - 1
+        self._gsup = np.repeat(np.arange(ns), np.diff(self._sfirst)).astype(np.int64)
+        self._order = np.zeros((ns, d), np.int64)
+        self._inv = np.zeros((ns, d), np.int64)
+        for u in range(ns):
+            rows = X[self._perm[self._gstart[self._sfirst[u]] : self._gend[self._sfirst[u + 1] - 1]]]
+            order = np.argsort(-rows.mean(axis=0, dtype=np.float64), kind="stable")
+            self._order[u] = order
+            self._inv[u, order] = np.arange(d)
         self._blo = np.zeros((ng, dp), np.float32)  # per-bin box of each group, in its bin order
         self._bhi = np.zeros((ng, dp), np.float32)
         self._Xc = np.zeros(n * dp, np.float32)
         for g in range(ng):
             b, e = self._gstart[g], self._gend[g]
-            rows = X[self._perm[b:e]]
-            order = np.argsort(-rows.mean(axis=0, dtype=np.float64), kind="stable")
-            self._order[g] = order
-            self._inv[g, order] = np.arange(d)
             grp = np.zeros((e - b, dp), np.float32)
-            grp[:, :d] = rows[:, order]
+            grp[:, :d] = X[self._perm[b:e]][:, self._order[self._gsup[g]]]
             self._blo[g], self._bhi[g] = grp.min(axis=0), grp.max(axis=0)
             self._Xc[b * dp : e * dp] = grp.reshape(e - b, dp // _W, _W).transpose(1, 0, 2).ravel()
+        ranges = [(self._gstart[self._sfirst[u]], self._gend[self._sfirst[u + 1] - 1]) for u in range(ns)]
+        S = self._S
+        self._slo, self._shi, self._scen, self._srad = self._boxes(S, ranges, S.shape[1], np.zeros(n))
 
     @staticmethod
     def _boxes(Sp: np.ndarray, ranges: list[tuple[int, int]], nb: int, pdist: np.ndarray):
@@ -408,8 +513,8 @@ class VFHIndex:
         if Q.shape[0] and len(self):
             self.last_full = int(
                 _search(Q, self._Xc, self._perm, self._order, self._inv, self._blo, self._bhi, self._bounds,
-                        self._pdist, self._glo, self._ghi, self._gcen, self._grad, self._gstart, self._gend, int(k),
-                        rows, dist)
+                        self._pdist, self._glo, self._ghi, self._gcen, self._grad, self._gstart, self._gend,
+                        self._gsup, self._slo, self._shi, self._scen, self._srad, self._sfirst, int(k), rows, dist)
             )
         return rows, dist
 

@@ -30,6 +30,31 @@ def _clustered(rng: np.random.Generator, n: int, d: int = 308, clusters: int = 2
     return (100.0 * x / np.maximum(x.sum(axis=1, keepdims=True), 1e-9)).astype(np.float32)
 
 
+_COMPONENTS = ((0, 45), (45, 90), (90, 135), (135, 180), (180, 308))  # VFH's f1, f2, f3, f4, viewpoint
+
+
+def _vfh_like_base(rng: np.random.Generator, m: int = 36) -> np.ndarray:
+    """Peaky 308-bin histograms whose five components each sum to 100, like the frame's segment VFHs."""
+    base = np.zeros((m, 308))
+    for a, b in _COMPONENTS:
+        centre = rng.uniform(a, b, (m, 1))
+        width = rng.uniform(1.5, 8.0, (m, 1))
+        bins = np.arange(a, b)[None, :]
+        h = np.exp(-0.5 * ((bins - centre) / width) ** 2) + rng.gamma(0.3, 0.02, (m, b - a))
+        base[:, a:b] = 100.0 * h / h.sum(axis=1, keepdims=True)
+    return base
+
+
+def _perturbed_copies(base: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """As scripts/bench_perception.py: copies of random base rows, Gamma(20)/20 noise per bin, components
+    re-summed to those of another random row."""
+    out = base[rng.integers(0, base.shape[0], n)] * rng.gamma(20.0, 1.0 / 20.0, (n, base.shape[1]))
+    src = base[rng.integers(0, base.shape[0], n)]
+    for a, b in _COMPONENTS:
+        out[:, a:b] *= src[:, a:b].sum(axis=1, keepdims=True) / out[:, a:b].sum(axis=1, keepdims=True)
+    return out.astype(np.float32)
+
+
 def _check_exact(index: VFHIndex, stored: np.ndarray, queries: np.ndarray, k: int) -> None:
     rows, dist = index.query_rows(queries, k)
     ref_rows, ref_dist = brute_force_query(stored, queries, k)
@@ -58,6 +83,40 @@ def test_exact_against_brute_force(kind, k):
     index = VFHIndex(X, np.arange(n), leaf_size=16)
     _check_exact(index, X, Q, k)
     _check_exact(index, X, X[:30], k)  # queries equal to stored rows: distance 0 first
+
+
+@pytest.mark.parametrize("k", [1, 6])
+def test_exact_on_perturbed_copies_of_vfh_like_rows(k):
+    """The realistic case: many noisy copies of few segment descriptors (dense clusters, close distances)."""
+    rng = np.random.default_rng(11)
+    base = _vfh_like_base(rng)
+    X = _perturbed_copies(base, 6000, rng)
+    Q = np.concatenate([_perturbed_copies(base, 40, rng), X[:5], base[:3].astype(np.float32)])
+    for leaf in (256, 16):
+        index = VFHIndex(X, np.arange(X.shape[0]), leaf_size=leaf)
+        _check_exact(index, X, Q, k)
+        assert index.last_full < 0.2 * X.shape[0] * Q.shape[0]  # the bounds prune: not a brute force
+
+
+def test_exact_with_extreme_magnitudes_and_tiny_values():
+    """float32 partial sums must stay lower bounds near overflow (1e38) and with subnormal values."""
+    rng = np.random.default_rng(12)
+    X = _clustered(rng, 400, 70)
+    X[:100] *= np.float32(3e36)  # sums of squares would overflow float32
+    X[100:200] *= np.float32(1e-40)  # subnormal
+    X[200:230] = np.float32(3.4e38)
+    X[230:240] = np.float32(1e-45)
+    X = X.astype(np.float32)
+    Q = np.concatenate([X[::13], _clustered(rng, 10, 70), np.full((1, 70), 3.4e38, np.float32)])
+    for leaf in (256, 8):
+        _check_exact(VFHIndex(X, np.arange(X.shape[0]), leaf_size=leaf), X, Q, 5)
+
+
+def test_zero_dimensional_descriptors():
+    index = VFHIndex(np.zeros((3, 0), np.float32), np.arange(3))
+    rows, dist = index.query_rows(np.zeros((2, 0)), 2)
+    np.testing.assert_array_equal(rows, [[0, 1], [0, 1]])
+    np.testing.assert_array_equal(dist, 0.0)
 
 
 def test_duplicates_ties_and_zeros_break_by_lower_row():
