@@ -11,6 +11,9 @@ from typing import Any
 
 __all__ = ["atomic_write", "write_json", "save_png", "save_figure"]
 
+_UMASK = os.umask(0o022)  # read the process umask once (setting it back at once)
+os.umask(_UMASK)
+
 
 def atomic_write(path: str | os.PathLike, writer: Callable[[str], None], suffix: str = "") -> Path:
     """Call ``writer(tmp_path)`` and move the result onto ``path``; on failure ``path`` is untouched."""
@@ -20,6 +23,7 @@ def atomic_write(path: str | os.PathLike, writer: Callable[[str], None], suffix:
     os.close(fd)
     try:
         writer(tmp)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes the file private; outputs are for everyone to read
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

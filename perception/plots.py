@@ -50,17 +50,7 @@ def plot_vfh(descriptor: np.ndarray, path: str | os.PathLike[str], title: str | 
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=8, ncol=5, frameon=False)
     fig.tight_layout()
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format=out.suffix.lstrip(".").lower())
-        os.chmod(tmp, 0o644)  # mkstemp makes the file private; a picture is for everyone to read
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return out
+    return _save(fig, out)
 
 
 def _check_out(path: str | os.PathLike[str]) -> Path:
@@ -78,7 +68,7 @@ def _save(fig, out: Path) -> Path:
     try:
         with os.fdopen(fd, "wb") as fh:
             fig.savefig(fh, format=out.suffix.lstrip(".").lower())
-        os.chmod(tmp, 0o644)
+        os.chmod(tmp, 0o644)  # mkstemp makes the file private; a picture is for everyone to read
         os.replace(tmp, out)
     except BaseException:
         if os.path.exists(tmp):

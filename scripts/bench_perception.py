@@ -14,7 +14,7 @@ Prints medians and ratios to baselines measured in the same run:
   VFHs of the frame, each stored one a perturbed copy), :class:`VFHIndex` against numpy brute force.
 
 Usage: ``python scripts/bench_perception.py [--repeats 5] [--synthetic] [--quick]``. It covers what
-``bench_segmentation.py`` (synthetic frame) and ``bench_vfh.py`` measured.
+``bench_segmentation.py`` (synthetic frame) and the former ``bench_vfh.py`` measured.
 """
 
 from __future__ import annotations

@@ -53,7 +53,7 @@ def _perturbed_copies(base: np.ndarray, n: int, rng: np.random.Generator) -> np.
     return out.astype(np.float32)
 
 
-def _check_exact(index: VFHIndex, stored: np.ndarray, queries: np.ndarray, k: int) -> None:
+def _assert_exact(index: VFHIndex, stored: np.ndarray, queries: np.ndarray, k: int) -> None:
     rows, dist = index.query_rows(queries, k)
     ref_rows, ref_dist = brute_force_query(stored, queries, k)
     np.testing.assert_array_equal(rows, ref_rows)
@@ -79,8 +79,8 @@ def test_exact_against_brute_force(kind, k):
     X = rng.uniform(0, 1, (n, 308)).astype(np.float32) if kind == "uniform" else _clustered(rng, n)
     Q = rng.uniform(0, 1, (40, 308)).astype(np.float32) if kind == "uniform" else _clustered(rng, 40)
     index = VFHIndex(X, np.arange(n), leaf_size=16)
-    _check_exact(index, X, Q, k)
-    _check_exact(index, X, X[:30], k)  # queries equal to stored rows: distance 0 first
+    _assert_exact(index, X, Q, k)
+    _assert_exact(index, X, X[:30], k)  # queries equal to stored rows: distance 0 first
 
 
 @pytest.mark.parametrize("k", [1, 6])
@@ -92,7 +92,7 @@ def test_exact_on_perturbed_copies_of_vfh_like_rows(k):
     Q = np.concatenate([_perturbed_copies(base, 40, rng), X[:5], base[:3].astype(np.float32)])
     for leaf in (256, 16):
         index = VFHIndex(X, np.arange(X.shape[0]), leaf_size=leaf)
-        _check_exact(index, X, Q, k)
+        _assert_exact(index, X, Q, k)
         assert index.last_full < 0.2 * X.shape[0] * Q.shape[0]  # the bounds prune: not a brute force
 
 
@@ -107,7 +107,7 @@ def test_exact_with_extreme_magnitudes_and_tiny_values():
     X = X.astype(np.float32)
     Q = np.concatenate([X[::13], _clustered(rng, 10, 70), np.full((1, 70), 3.4e38, np.float32)])
     for leaf in (256, 8):
-        _check_exact(VFHIndex(X, np.arange(X.shape[0]), leaf_size=leaf), X, Q, 5)
+        _assert_exact(VFHIndex(X, np.arange(X.shape[0]), leaf_size=leaf), X, Q, 5)
 
 
 def test_zero_dimensional_descriptors():
@@ -126,7 +126,7 @@ def test_duplicates_ties_and_zeros_break_by_lower_row():
     X = X[order]
     index = VFHIndex(X, np.arange(X.shape[0]), block_size=3, leaf_size=4)
     Q = np.concatenate([X[:20], np.zeros((2, 40), np.float32), np.round(_clustered(rng, 10, 40))])
-    _check_exact(index, X, Q, 8)
+    _assert_exact(index, X, Q, 8)
     rows, dist = index.query_rows(np.zeros((1, 40), np.float32), 5)
     zero_rows = np.flatnonzero(~X.any(axis=1))
     np.testing.assert_array_equal(rows[0], zero_rows[:5])
@@ -215,7 +215,7 @@ def test_property_sqrt_chi_square_triangle_inequality(v):
 )
 def test_property_exact_with_ties(X, Q, k, leaf, block):
     index = VFHIndex(X, np.arange(X.shape[0]), block_size=block, leaf_size=leaf)
-    _check_exact(index, X, np.concatenate([Q, X[:3]]), k)
+    _assert_exact(index, X, np.concatenate([Q, X[:3]]), k)
 
 
 def test_exact_on_20k_clustered():
