@@ -11,7 +11,7 @@ about 2.3-2.9 s per camera and frame with depth noise on (the noisy surfaces fil
 That is 10-90x slower than the env's 30 Hz control rate: use ``every`` to run it on every n-th step
 only (between runs the last result is repeated), a smaller camera resolution, or a nearer ``max_depth``.
 The store adds 308 float32 (1.2 kB) per segment; ``max_stored`` caps it (oldest dropped first); its
-:class:`VFHIndex` is rebuilt on each processed frame (about 0.1 s at 10^5 stored descriptors).
+:class:`VFHIndex` is rebuilt on each processed frame (about 0.08 s at 10^4, 1.4 s at 10^5 stored descriptors).
 """
 
 from __future__ import annotations
