@@ -21,12 +21,13 @@ non-negative vectors:
 
 Stored descriptors are grouped by the leaves of a 2-means tree over block sums, and runs of consecutive
 leaves form super-groups that share a bin order and prune all their groups at once. Per query, the group of
-nearest centroid (in the super-group of nearest centroid) is scanned first; then the groups whose bounds
-pass its k-th best, in increasing order of bound. Points that no bound prunes get the exact distance, as
-:func:`chi_square` sums it (float64, bins in order), stopped once above the k-th best. Worst case (no
-structure, e.g. uniform random data) it degrades to a brute force that is still exact and faster than plain
-numpy. Results equal a brute-force sort by (distance, stored row): ties are broken by the lower stored row
-(the order of ``descriptors`` given to :class:`VFHIndex`).
+nearest centroid (in the super-group of nearest centroid) is scanned first, its k rows of least float32
+first-chunk sum before the rest; then the groups whose bounds pass its k-th best, in increasing order of
+bound. Points that no bound prunes get the exact distance, as :func:`chi_square` sums it (float64, bins in
+order), stopped once above the k-th best. Worst case (no structure, e.g. uniform random data) it degrades
+to a brute force that is still exact and faster than plain numpy. Results equal a brute-force sort by
+(distance, stored row): ties are broken by the lower stored row (the order of ``descriptors`` given to
+:class:`VFHIndex`).
 """
 
 from __future__ import annotations
@@ -128,14 +129,19 @@ _F32 = {"reassoc", "nsz", "contract"}  # reordered (vectorised) sums; LLVM may a
 # term is min(|a - x|, 2^63)^2 / max(a + x, tiny) <= the exact term, and finite: a + x overflowing to inf
 # gives 0, still a bound; a partial sum overflowing to inf exceeds every finite _thr32.
 @njit(cache=True, nogil=True, fastmath=_F32)
-def _lb32_first(qg, Xc, begin, end, out, t32):  # pragma: no cover - compiled
+def _lb32_first(qg, Xc, begin, end, out, t32, pdist, dc, lim):  # pragma: no cover - compiled
     # The first chunk of all the group's rows (contiguous in memory) in one loop, then the second chunk of
     # those still at most t32.
     if qg.size == 0:
         out[: end - begin] = 0.0
         return
-    o = begin * qg.size
+    o = begin * qg.size - _W
     for i in range(end - begin):
+        o += _W
+        piv = dc - pdist[begin + i]
+        if piv * piv > lim:  # the triangle inequality around the centroid, before any bin
+            out[i] = np.float32(np.inf)
+            continue
         s = np.float32(0.0)
         for j in range(_W):
             a = qg[j]
@@ -143,7 +149,6 @@ def _lb32_first(qg, Xc, begin, end, out, t32):  # pragma: no cover - compiled
             d = min(abs(a - x), _DMAX32)
             s += d * (d / max(a + x, _TINY32))
         out[i] = s
-        o += _W
     if qg.size > _W:
         for i in range(end - begin):
             if out[i] > t32:
@@ -219,11 +224,53 @@ def _exact(qd, Xc, off, stride, inv, u, thr):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _try_row(qd, qg, Xc, perm, inv, u, pdist, dc, begin, stride, p, acc, best_d, best_r):  # pragma: no cover
+    # Row p (its chunks 0 and 1 summed in acc) against the k best so far; returns 1 if its exact distance ran.
+    k = best_d.size
+    thr = best_d[k - 1]
+    t32 = _thr32(thr)
+    if acc > t32:  # float32 partial sums, heaviest bins first
+        return 0
+    piv = dc - pdist[p]
+    if piv * piv > thr * (1.0 + _REL_SLACK) + _ABS_SLACK:  # triangle inequality around the centroid
+        return 0
+    off = begin * qg.size + (p - begin) * _W
+    if _lb32_row(qg, Xc, off, stride, acc, t32) > t32:
+        return 0
+    dist = _exact(qd, Xc, off, stride, inv, u, thr)
+    if dist > thr:
+        return 1
+    r = perm[p]
+    if dist < thr or r < best_r[k - 1]:
+        pos = k - 1
+        while pos > 0 and (best_d[pos - 1] > dist or (best_d[pos - 1] == dist and best_r[pos - 1] > r)):
+            best_d[pos] = best_d[pos - 1]
+            best_r[pos] = best_r[pos - 1]
+            pos -= 1
+        best_d[pos] = dist
+        best_r[pos] = r
+    return 1
+
+
+# fastmath only for the inline float32 partial sums; _exact (a call) sums strictly, the rest compares.
+@njit(cache=True, nogil=True, fastmath=_F32)
 def _scan(qd, qg, Xc, perm, inv, u, pdist, dc, begin, end, best_d, best_r, buf0):  # pragma: no cover
     k = best_d.size
-    _lb32_first(qg, Xc, begin, end, buf0, _thr32(best_d[k - 1]))
+    thr0 = best_d[k - 1]
+    _lb32_first(qg, Xc, begin, end, buf0, _thr32(thr0), pdist, dc, thr0 * (1.0 + _REL_SLACK) + _ABS_SLACK)
     stride = (end - begin) * _W
     full = 0
+    if best_d[k - 1] == np.inf:
+        # No k-th best yet (the first group): its k rows of least first-chunk sum first, so that the bound
+        # is tight before the rest of the group. Each is then marked done (nan, skipped below).
+        for _ in range(min(k, end - begin)):
+            i0 = -1
+            for i in range(end - begin):
+                if not np.isnan(buf0[i]) and (i0 < 0 or buf0[i] < buf0[i0]):
+                    i0 = i
+            acc = buf0[i0]
+            buf0[i0] = np.nan
+            full += _try_row(qd, qg, Xc, perm, inv, u, pdist, dc, begin, stride, begin + i0, acc, best_d, best_r)
     thr = np.inf
     t32 = np.float32(np.inf)
     for p in range(begin, end):
@@ -231,13 +278,24 @@ def _scan(qd, qg, Xc, perm, inv, u, pdist, dc, begin, end, best_d, best_r, buf0)
             thr = best_d[k - 1]
             t32 = _thr32(thr)
         acc = buf0[p - begin]
-        if acc > t32:  # float32 partial sums, heaviest bins first
+        if not acc <= t32:  # float32 partial sums, heaviest bins first (nan: done above)
             continue
         piv = dc - pdist[p]
         if piv * piv > thr * (1.0 + _REL_SLACK) + _ABS_SLACK:  # triangle inequality around the centroid
             continue
         off = begin * qg.size + (p - begin) * _W
-        if _lb32_row(qg, Xc, off, stride, acc, t32) > t32:
+        for c in range(2, qg.size // _W):  # _lb32_row, inline (a call per row costs more than a chunk)
+            o = off + c * stride
+            s = np.float32(0.0)
+            for j in range(_W):
+                a = qg[c * _W + j]
+                x = Xc[o + j]
+                d = min(abs(a - x), _DMAX32)
+                s += d * (d / max(a + x, _TINY32))
+            acc += s
+            if acc > t32:
+                break
+        if acc > t32:
             continue
         full += 1
         dist = _exact(qd, Xc, off, stride, inv, u, thr)
