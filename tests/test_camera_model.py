@@ -190,3 +190,17 @@ def test_project_backproject_round_trip_and_behind_camera():
     np.testing.assert_allclose(pixel_rays(Ks, Ks[0, 2], Ks[1, 2]), [0, 0, 1])
     with pytest.raises(ValueError, match="points_world"):
         project(Ks, np.eye(4), np.zeros((3, 2)))
+
+
+def test_render_kernel_equals_linearize_depth():
+    """The camera's compiled per-frame kernel computes exactly :func:`linearize_depth` plus the range check."""
+    from lt_env.sensors.kernels import linearize_depth_into
+
+    near, far, zmin, zmax = 0.05, 30.0, 0.2, 10.0
+    zbuf = np.random.default_rng(3).uniform(0.0, 1.0, (48, 64)).astype(np.float32)
+    ref = linearize_depth(zbuf, near, far)
+    z64 = (far * near) / (far - (far - near) * zbuf.astype(np.float64))
+    ref[(z64 < zmin) | (z64 > zmax)] = 0.0
+    out = np.empty((48, 64), np.float32)
+    linearize_depth_into(zbuf.reshape(-1), far * near, far - near, far, zmin, zmax, out)
+    np.testing.assert_array_equal(out, ref)

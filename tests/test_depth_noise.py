@@ -76,6 +76,18 @@ def test_edge_dropout_only_at_edges():
     assert np.all(out2 > 0)
 
 
+def test_dropout_set_is_exactly_depth_edges():
+    """With edge_dropout 1 the compiled corrupter drops exactly the pixels :func:`depth_edges` marks."""
+    rng = np.random.default_rng(5)
+    blocks = rng.uniform(0.5, 5.0, (H // 8, W // 8)).astype(np.float32)
+    blocks[rng.random(blocks.shape) < 0.1] = 0.0
+    depth = np.kron(blocks, np.ones((8, 8), dtype=np.float32))
+    out = D435DepthNoise(DepthNoiseConfig(edge_dropout=1.0, edge_threshold=0.05), FX).apply(depth, rng)
+    edges = depth_edges(depth, 0.05)
+    assert edges.any()
+    np.testing.assert_array_equal((out == 0) & (depth > 0), edges)
+
+
 def test_depth_edges_marks_both_sides_of_jump_and_ignores_invalid():
     z = np.array([[1.0, 1.0, 2.0, 2.0], [1.0, 1.0, 1.04, 0.0]], dtype=np.float32)
     np.testing.assert_array_equal(
