@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from lt_env.declare import DeclError, Reader
-from lt_env.sensors.depth_noise import NORMAL_TABLE
+from lt_env.sensors.depth_noise import NORMAL_TABLE, uint32_bits
 from lt_env.sensors.kernels import rgb_lut, rgb_noise
 
 __all__ = [
@@ -289,5 +289,5 @@ def add_rgb_noise(rgb: np.ndarray, std: float, rng: np.random.Generator) -> np.n
         return rgb.copy()
     # One uint32 per two values, Gaussian by the quantile table of the depth noise (a third of the cost
     # of float normals); the draw's size depends on the image size only.
-    bits = rng.integers(0, 1 << 32, size=(rgb.size + 1) // 2, dtype=np.uint32)
+    bits = uint32_bits(rng, (rgb.size + 1) // 2)
     return rgb_noise(rgb, bits, NORMAL_TABLE, float(std))

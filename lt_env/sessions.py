@@ -353,6 +353,10 @@ class SessionManager:
         frame = self._frames.get(name)
         return None if frame is None else frame[0].copy()
 
+    def render_light(self) -> dict | None:
+        """The ``getCameraImage`` light arguments of this session's renders (None: the camera default)."""
+        return None if self._light is None else dict(self._light)
+
     def light_name(self) -> str | None:
         """Name of the lighting preset now (None when the scenario declares no lighting)."""
         return self._light_name

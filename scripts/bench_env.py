@@ -85,7 +85,7 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
             for cam_name, cam in env.cameras.items():
                 T = env.robot.T_world_link(f"camera_{cam_name}_optical_frame")
                 calls.append((cam, T, view_matrix(T)))
-            light = _light_kwargs(None)
+            light = _light_kwargs(env.sessions.render_light())  # the light the env's renders get
 
             def render_all(cull: bool):
                 for cam, T, view in calls:

@@ -11,6 +11,7 @@ of drawing float normals and uniforms, which dominated a 640x480 frame's sensor 
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 from scipy.special import ndtri
@@ -23,7 +24,22 @@ _NORMAL_TABLE = ndtri((np.arange(1 << 16) + 0.5) / (1 << 16))
 NORMAL_TABLE = (_NORMAL_TABLE / _NORMAL_TABLE.std()).astype(np.float32)
 NORMAL_TABLE.setflags(write=False)
 
-__all__ = ["NORMAL_TABLE", "D435DepthNoise", "depth_edges"]
+__all__ = ["NORMAL_TABLE", "D435DepthNoise", "depth_edges", "uint32_bits"]
+
+_RAW_PAIRS = (np.random.PCG64, np.random.PCG64DXSM)  # next_uint32 = halves of one 64-bit draw, low first
+
+
+def uint32_bits(rng: np.random.Generator, shape: tuple[int, ...] | int) -> np.ndarray:
+    """``rng.integers(0, 2**32, size=shape, dtype=np.uint32)``: the same values and generator state after.
+
+    For PCG64 with an even count and no half draw pending, the 64-bit raw draws split into uint32
+    pairs are exactly what ``integers`` returns, in half the time; anything else takes ``integers``.
+    """
+    size = int(np.prod(shape))
+    bg = rng.bit_generator
+    if size % 2 == 0 and sys.byteorder == "little" and type(bg) in _RAW_PAIRS and not bg.state["has_uint32"]:
+        return bg.random_raw(size // 2).view(np.uint32).reshape(shape)
+    return rng.integers(0, 1 << 32, size=shape, dtype=np.uint32)
 
 
 def depth_edges(depth: np.ndarray, threshold: float) -> np.ndarray:
@@ -90,7 +106,7 @@ class D435DepthNoise:
         cfg = self.config
         z = np.ascontiguousarray(z, dtype=np.float32)
         # Draw a full-size array every frame so the generator's stream does not depend on the scene.
-        bits = rng.integers(0, 1 << 32, size=z.shape, dtype=np.uint32)
+        bits = uint32_bits(rng, z.shape)
         drop_below = int(round(cfg.edge_dropout * (1 << 16)))  # dropout probability in 2^-16 steps
         zmin, zmax = valid_range if valid_range is not None else (0.0, np.inf)
         return d435_noise(

@@ -13,12 +13,20 @@ __all__ = ["d435_noise", "linearize_depth_into", "lookup_ids", "rgb_lut", "rgb_n
 
 @nb.njit(cache=True, nogil=True)
 def linearize_depth_into(zbuf, a, b, far, zmin, zmax, out):
-    """``out = a / (far - b * zbuf)`` (float64 math, float32 result), 0 outside ``[zmin, zmax]``."""
+    """``out = a / (far - b * zbuf)`` (float64 math, float32 result), 0 outside ``[zmin, zmax]``.
+
+    Per row: the divisions, then a branch-free range check (a view into open space beyond the range
+    otherwise mispredicts at every pixel).
+    """
     h, w = out.shape
+    z = np.empty(w, dtype=np.float64)
     for i in range(h):
+        row = i * w
         for j in range(w):
-            z = a / (far - b * np.float64(zbuf[i * w + j]))
-            out[i, j] = np.float32(z) if zmin <= z <= zmax else np.float32(0.0)
+            z[j] = a / (far - b * np.float64(zbuf[row + j]))
+        for j in range(w):
+            v = z[j]
+            out[i, j] = np.float32(v) if (v >= zmin) & (v <= zmax) else np.float32(0.0)
     return out
 
 
@@ -33,46 +41,50 @@ def d435_noise(z, bits, normal_table, k, unit, edge_threshold, drop_below, zmin,
     """
     h, w = z.shape
     out = np.empty((h, w), dtype=np.float32)
-    # Edges first, each pixel pair tested once (edges are rare, so the branches are well predicted).
-    edge = np.zeros((h, w), dtype=np.bool_)
+    # Edges first, each pixel pair tested once, branch-free so that the row loops vectorise.
+    edge = np.zeros((h, w), dtype=np.uint8)
     thr = np.float32(edge_threshold)
     for i in range(h):
-        for j in range(w):
+        for j in range(w - 1):
             a = z[i, j]
-            if j + 1 < w:
-                b = z[i, j + 1]
-                near = min(a, b)
-                if near > 0 and abs(a - b) > thr * near:
-                    edge[i, j] = True
-                    edge[i, j + 1] = True
-            if i + 1 < h:
+            b = z[i, j + 1]
+            near = min(a, b)
+            e = np.uint8((near > 0) & (abs(a - b) > thr * near))
+            edge[i, j] |= e
+            edge[i, j + 1] |= e
+        if i + 1 < h:
+            for j in range(w):
+                a = z[i, j]
                 b = z[i + 1, j]
                 near = min(a, b)
-                if near > 0 and abs(a - b) > thr * near:
-                    edge[i, j] = True
-                    edge[i + 1, j] = True
+                e = np.uint8((near > 0) & (abs(a - b) > thr * near))
+                edge[i, j] |= e
+                edge[i + 1, j] |= e
     kf = np.float32(k)
-    uf = np.float32(unit)
+    uf = np.float32(unit if unit > 0 else 1.0)
+    quantise = unit > 0
+    low = np.uint32(0xFFFF)
+    sixteen = np.uint32(16)
+    n = np.empty(w, dtype=np.float32)
+    # Per row: the table gather, then the arithmetic and then the masks in loops without gathers or
+    # branches (the same float32 operations in the same order as a per-pixel formulation).
     for i in range(h):
         for j in range(w):
+            n[j] = normal_table[bits[i, j] & low]
+        for j in range(w):
             zi = z[i, j]
-            if not zi > 0:
-                out[i, j] = 0.0
-                continue
-            r = np.int64(bits[i, j])
             v = zi * zi
             v *= kf
-            v *= normal_table[r & 0xFFFF]
+            v *= n[j]
             v += zi
-            if unit > 0:
-                v /= uf
-                v = np.rint(v)
-                v *= uf
-            if edge[i, j] and (r >> 16) < drop_below:  # the coin only at edges
-                v = np.float32(0.0)
-            if not (v > 0 and zmin <= v <= zmax):
-                v = np.float32(0.0)
+            if quantise:
+                v = np.rint(v / uf) * uf
             out[i, j] = v
+        for j in range(w):
+            v = out[i, j]
+            drop = (edge[i, j] != 0) & ((bits[i, j] >> sixteen) < drop_below)  # the coin only at edges
+            keep = (z[i, j] > 0) & (v > 0) & (v >= zmin) & (v <= zmax) & ~drop
+            out[i, j] = v if keep else np.float32(0.0)
     return out
 
 
@@ -81,16 +93,22 @@ def lookup_ids(seg, lut, rows, cols):
     """Object id per pixel of a raw PyBullet seg buffer (body | (link + 1) << 24) from a dense table.
 
     ``lut`` is (rows x cols) flattened; bodies past the last row and links past the last column read
-    the last row / column (which hold -1), as does the background (-1).
+    the last row / column (which hold -1), as does the background (-1). A pixel equal to the one
+    before it reuses its id: masks come in long runs, so most table reads are saved.
     """
     h, w = seg.shape
     out = np.empty((h, w), dtype=lut.dtype)
+    last = np.int64(1) << 40  # no int32 pixel equals it
+    oid = lut[0]
     for i in range(h):
         for j in range(w):
             s = seg[i, j]
-            body = min(s & 0xFFFFFF, rows - 1)
-            link1 = min(max(s >> 24, 0), cols - 1)
-            out[i, j] = lut[body * cols + link1]
+            if s != last:
+                body = min(s & 0xFFFFFF, rows - 1)
+                link1 = min(max(s >> 24, 0), cols - 1)
+                oid = lut[body * cols + link1]
+                last = s
+            out[i, j] = oid
     return out
 
 
