@@ -178,35 +178,47 @@ def _hash_voxels(pc, size):
     return first, codes, True
 
 
+# The 13 "forward" neighbour offsets (dx, dy, dz) in the order their pairs enter the CSR lists; each
+# (dx, dy) row holds consecutive dz, so one merge pass per row finds up to three of them.
+_ROWS = ((0, 0, 1, 0), (0, 1, -1, 1), (1, -1, -1, 4), (1, 0, -1, 7), (1, 1, -1, 10))  # dx, dy, first dz, first k
+
+
 @nb.njit(cache=True, error_model="numpy")
 def _neighbour_pairs(codes, lin, dims):
-    """Merge-join of the sorted linear codes with themselves shifted by each of 13 offsets."""
+    """Voxel pairs at each of the 13 forward offsets (per offset k in sorted-code order: ``pairs[k, :cnt[k]]``,
+    as positions in the sorted codes), from a merge-join of the sorted linear codes with each shifted
+    (dx, dy) row of the 3x3x3 block; degrees per voxel id."""
     ny, nz = dims[1] + 2, dims[2] + 2
     nv = codes.shape[0]
     sc_codes = codes[lin]
-    deg = np.ones(nv, np.int64)  # self
-    pairs_a = np.empty(13 * nv, np.int64)
-    pairs_b = np.empty(13 * nv, np.int64)
-    m = 0
-    for dx in range(0, 2):
-        for dy in range(-1, 2):
-            for dz in range(-1, 2):
-                if dx == 0 and (dy < 0 or (dy == 0 and dz <= 0)):
-                    continue
-                off = (dx * ny + dy) * nz + dz
-                j = 0
-                for i in range(nv):
-                    target = sc_codes[i] + off
-                    while j < nv and sc_codes[j] < target:
-                        j += 1
-                    if j == nv:
-                        break
-                    if sc_codes[j] == target:
-                        pairs_a[m] = lin[i]
-                        pairs_b[m] = lin[j]
-                        deg[lin[i]] += 1
-                        deg[lin[j]] += 1
-                        m += 1
+    deg_s = np.ones(nv, np.int64)  # self
+    pairs_a = np.empty((13, nv), np.int32)
+    pairs_b = np.empty((13, nv), np.int32)
+    cnt = np.zeros(13, np.int64)
+    for row in range(5):
+        dx, dy, dz0, k0 = _ROWS[row]
+        span = 1 - dz0 + 1  # dz from dz0 to 1
+        lo_off = (dx * ny + dy) * nz + dz0
+        j = 0
+        for i in range(nv):
+            lo = sc_codes[i] + lo_off
+            while j < nv and sc_codes[j] < lo:
+                j += 1
+            if j == nv:
+                break
+            m = j
+            while m < nv and sc_codes[m] - lo < span:
+                k = k0 + (sc_codes[m] - lo)
+                c = cnt[k]
+                pairs_a[k, c] = i
+                pairs_b[k, c] = m
+                cnt[k] = c + 1
+                deg_s[i] += 1
+                deg_s[m] += 1
+                m += 1
+    deg = np.empty(nv, np.int64)
+    for i in range(nv):
+        deg[lin[i]] = deg_s[i]
     keys = np.empty((nv, 3), np.int64)
     mort = np.empty(nv, np.int64)
     for v in range(nv):
@@ -216,17 +228,17 @@ def _neighbour_pairs(codes, lin, dims):
         kx = c // (nz * ny) - 1
         keys[v, 0], keys[v, 1], keys[v, 2] = kx, ky, kz
         mort[v] = _morton(kx, ky, kz)
-    return pairs_a[:m], pairs_b[:m], deg, keys, mort
+    return pairs_a, pairs_b, cnt, deg, keys, mort
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _grid_csr(order, pairs_a, pairs_b, deg):
-    """Rank of each voxel in depth-first (Morton) order and the neighbour CSR in that order (self first).
+def _grid_csr(order, lin, pairs_a, pairs_b, cnt, deg):
+    """Rank of each voxel in depth-first (Morton) order and the neighbour CSR in that order: self first,
+    then per offset k the voxel behind (-k) and the one ahead (+k).
 
     Kept apart from ``_grid_means``: fused into one kernel both loops compile to slower code.
     """
     nv = order.shape[0]
-    m = pairs_a.shape[0]
     rank = np.empty(nv, np.int64)
     for r in range(nv):
         rank[order[r]] = r
@@ -240,13 +252,17 @@ def _grid_csr(order, pairs_a, pairs_b, deg):
     for r in range(nv):
         idx[fill[r]] = r
         fill[r] += 1
-    for e in range(m):
-        a = rank[pairs_a[e]]
-        b = rank[pairs_b[e]]
-        idx[fill[a]] = b
-        fill[a] += 1
-        idx[fill[b]] = a
-        fill[b] += 1
+    rank_s = np.empty(nv, np.int64)  # rank of each sorted position
+    for i in range(nv):
+        rank_s[i] = rank[lin[i]]
+    for k in range(13):
+        for e in range(cnt[k]):
+            a = rank_s[pairs_a[k, e]]
+            b = rank_s[pairs_b[k, e]]
+            idx[fill[a]] = b
+            fill[a] += 1
+            idx[fill[b]] = a
+            fill[b] += 1
     return rank, ptr, idx
 
 
@@ -299,7 +315,7 @@ def voxelize(
     if dims.max() >= (1 << 21) or np.prod(dims.astype(float) + 2) >= 2.0**62:
         raise ValueError(f"voxel_resolution={resolution} gives too many voxels along an axis: {dims}")
     size = 1024
-    while size < n // 2:
+    while size < n:  # at most half full for up to n / 2 voxels (noisy depth fills ~n / 2)
         size *= 2
     pc = _point_codes(g, valid, origin, res, dims)
     first, codes, ok = _hash_voxels(pc, size)
@@ -307,8 +323,8 @@ def voxelize(
         size *= 4
         first, codes, ok = _hash_voxels(pc, size)
     lin = np.argsort(codes)  # numpy's sort is several times faster than numba's
-    pa, pb, deg, keys, mort = _neighbour_pairs(codes, lin, dims)
-    rank, ptr, idx = _grid_csr(np.argsort(mort), pa, pb, deg)
+    pa, pb, cnt, deg, keys, mort = _neighbour_pairs(codes, lin, dims)
+    rank, ptr, idx = _grid_csr(np.argsort(mort), lin, pa, pb, cnt, deg)
     point_voxel, xyz, rgb, cnt, keys = _grid_means(rank, first, p32,
                                                    np.ascontiguousarray(colors255, dtype=np.float32), keys)
     return VoxelGrid(xyz, rgb, keys, point_voxel, cnt, ptr, idx)
