@@ -132,6 +132,9 @@ class EnvConfig:
     render_width: int = 640  # px, render_mode="rgb_array" picture
     render_height: int = 480  # px
     render_view: str = "follow"  # "follow" (third person) | "top"
+    # Per-camera instance masks in info / ground_truth(); False skips the seg render (EGL draws the
+    # scene twice for it) except on the steps the schedule needs them, and leaves "masks" empty.
+    ground_truth_masks: bool = True
 
 
 # Flat shortcuts accepted by make_config / gym.make, mapped to key paths.

@@ -194,9 +194,10 @@ class LTWarehouseEnv(gym.Env):
 
     # ------------------------------------------------------------------ public extras
     def ground_truth(self) -> dict:
-        """Ground truth for evaluation only: time, session, robot pose (map frame), objects, masks, the
-        cameras' true optical poses (``cameras``: 4x4 T_map_optical of the last frame, mount drift
-        included), the run's applied changes so far (``changes``) and the actors' states (``actors``)."""
+        """Ground truth for evaluation only: time, session, robot pose (map frame), objects, masks (empty
+        with ``ground_truth_masks=False``), the cameras' true optical poses (``cameras``: 4x4 T_map_optical
+        of the last frame, mount drift included), the run's applied changes so far (``changes``) and the
+        actors' states (``actors``)."""
         self._require_open()
         gt = self._ground_truth()
         gt["objects"] = [dict(o) for o in self._objects]
@@ -217,7 +218,7 @@ class LTWarehouseEnv(gym.Env):
             "session": self._session,
             "robot": {"pose": self.robot.pose().tolist()},
             "objects": list(self._objects),
-            "masks": dict(self._masks),
+            "masks": dict(self._masks) if self.config.ground_truth_masks else {},
             "cameras": {name: self.sessions.camera_pose(name) for name in self.cameras},
         }
 
@@ -264,13 +265,16 @@ class LTWarehouseEnv(gym.Env):
         self._masks = {}
         if self._culler is not None:
             self._culler.update(self.world.pop_moved_bodies())
+        # Masks also when a timed change may be due: the schedule only changes what no camera sees.
+        masks = self.config.ground_truth_masks or self.sessions.masks_needed(self._time)
         for name, cam in self.cameras.items():
             rgb, depth, seg = self.sessions.observe(
-                name, cam, self.robot.T_world_link(self._optical[name]), self._rngs[f"noise_{name}"]
+                name, cam, self.robot.T_world_link(self._optical[name]), self._rngs[f"noise_{name}"], masks
             )
             obs[f"rgb_{name}"] = rgb
             obs[f"depth_{name}"] = depth
-            self._masks[name] = self.world.mask_to_ids(seg)
+            if masks:
+                self._masks[name] = self.world.mask_to_ids(seg)
         obs["odom"] = np.clip(self._odom, -_ODOM_LIMIT, _ODOM_LIMIT)
         self._last_obs = obs
         return obs

@@ -102,7 +102,8 @@ def record(out: str | Path = "out/record", seed: int = 0, sessions: int = 2, ste
             "env": _json_safe(env_kwargs), "policy": "WaypointPatrol.from_scenario (odometry only)"}
     done = _check_meta(out, meta)
     write_json(out / "meta.json", meta)
-    env = gym.make("LTWarehouse-v0", **env_kwargs)
+    # Without masks to write, the env can skip its seg renders too.
+    env = gym.make("LTWarehouse-v0", **({"ground_truth_masks": False, **env_kwargs} if not masks else env_kwargs))
     base = env.unwrapped
     t_start = time.perf_counter()
     written = 0

@@ -267,6 +267,10 @@ class SessionManager:
             for (a, oid), s in zip(self.actors, self._actor_states, strict=True)
         }
 
+    def masks_needed(self, time: float) -> bool:
+        """True when :meth:`update` at ``time`` may release timed changes: it needs that frame's masks."""
+        return time + _TIME_TOL >= self._next_due
+
     def update(self, time: float, masks: dict[str, np.ndarray]) -> list[dict]:
         """Apply the due timed changes that no camera sees (on ``masks`` and at the target pose)."""
         if self.lighting is not None and self.lighting.times:
@@ -332,14 +336,16 @@ class SessionManager:
         return False
 
     # ------------------------------------------------------------------ cameras
-    def observe(self, name: str, cam: Any, T_world_optical: np.ndarray, rng: np.random.Generator | None):
-        """One camera frame under this session's light and sensor condition: rgb, depth, raw seg.
+    def observe(self, name: str, cam: Any, T_world_optical: np.ndarray, rng: np.random.Generator | None,
+                segmentation: bool = True):
+        """One camera frame under this session's light and sensor condition: rgb, depth, raw seg (None
+        with ``segmentation=False``).
 
         The render uses the TRUE (drifted) camera pose; ``camera_info`` keeps the nominal one.
         """
         drift = self._drift.get(name)
         T = T_world_optical if drift is None else T_world_optical @ drift
-        rgb, depth, seg = cam.observe(T, rng, light=self._light)
+        rgb, depth, seg = cam.observe(T, rng, light=self._light, segmentation=segmentation)
         if self.renderer == "egl" and self._light_obj is not None and self._light_obj != DAY:
             rgb = relight_rgb(rgb, self._light_obj)  # EGL ignores the light arguments
         cond = self._conditions.get(name)

@@ -1,7 +1,8 @@
 #!/usr/bin/env python
 """Benchmark of the env's hot path: steps/s per profile, as a ratio to bare PyBullet work of the same scene.
 
-Profiles: ``d435`` (2 cameras 640x480 RGB-D), ``rl`` (2 cameras 128x96) and ``blind`` (no cameras).
+Profiles: ``d435`` (2 cameras 640x480 RGB-D), ``rl`` (2 cameras 128x96), ``rl-lean`` (the same with
+``ground_truth_masks=False``: no seg renders) and ``blind`` (no cameras).
 The baseline, measured in the same run on the same env and robot pose, is the bare ``getCameraImage``
 calls of the same cameras (same matrices, flags and light) for camera profiles and the bare
 ``stepSimulation`` substeps for ``blind``; ratio = baseline time / env step time (1.0 = no overhead).
@@ -35,6 +36,7 @@ from lt_env.sensors.rgbd_camera import _light_kwargs  # noqa: E402
 PROFILES = {
     "d435": {"width": 640, "height": 480},
     "rl": {"width": 128, "height": 96},
+    "rl-lean": {"width": 128, "height": 96, "ground_truth_masks": False},  # no seg renders (EGL: a pass less)
     "blind": {"cameras": []},
 }
 
@@ -86,6 +88,8 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
                 T = env.robot.T_world_link(f"camera_{cam_name}_optical_frame")
                 calls.append((cam, T, view_matrix(T)))
             light = _light_kwargs(env.sessions.render_light())  # the light the env's renders get
+            masks = env.config.ground_truth_masks
+            flags = p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX if masks else p.ER_NO_SEGMENTATION_MASK
 
             def render_all(cull: bool):
                 for cam, T, view in calls:
@@ -97,7 +101,7 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
                         viewMatrix=view,
                         projectionMatrix=cam.projection,
                         renderer=cam._flag,
-                        flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+                        flags=flags,
                         physicsClientId=c,
                         **light,
                     )
@@ -218,9 +222,9 @@ def main() -> int:
     ap.add_argument("--memory-steps", type=int, default=10_000)
     ap.add_argument("--json", type=Path, default=None, help="also write the figures to this file")
     args = ap.parse_args()
-    reps = {"d435": (5, 5), "rl": (30, 5), "blind": (500, 5)}
+    reps = {"d435": (5, 5), "rl": (30, 5), "rl-lean": (30, 5), "blind": (500, 5)}
     if args.quick:
-        reps = {"d435": (2, 3), "rl": (10, 3), "blind": (100, 3)}
+        reps = {"d435": (2, 3), "rl": (10, 3), "rl-lean": (10, 3), "blind": (100, 3)}
     results = [bench_profile(name, kw, *reps[name], renderer=args.renderer) for name, kw in PROFILES.items()]
     print(
         f"{'profile':8} {'renderer':8} {'steps/s':>9} {'step ms':>9} {'baseline':>22} {'base ms':>9} {'ratio':>6}"

@@ -264,6 +264,28 @@ def test_change_is_postponed_while_its_target_pose_is_in_view(env):
     assert PALLET_A not in _masks_ids(info)
 
 
+def test_without_ground_truth_masks_observations_and_changes_stay_the_same(scenario_file, env):
+    """``ground_truth_masks=False`` leaves the masks out of info but still renders them when a timed change
+    is due, so the postponed change of pallet A happens at the same step and every frame is identical."""
+    lean = make(scenario_file, ground_truth_masks=False)
+    try:
+        runs = []
+        for e in (env, lean):
+            obs, info = e.reset(seed=0)
+            frames, changes = [digest(obs)], []
+            for k in range(120):
+                obs, _, _, _, info = e.step([0.0, 0.0, 1.0] if k >= 30 else np.zeros(3))
+                frames.append(digest(obs))
+                changes += [(k, c["id"], c["kind"]) for c in info["changes"]]
+            runs.append((frames, changes, info["ground_truth"]["masks"], e.ground_truth()["masks"]))
+        (f_full, c_full, m_full, g_full), (f_lean, c_lean, m_lean, g_lean) = runs
+        assert f_lean == f_full
+        assert c_lean == c_full and PALLET_A in [i for _, i, _ in c_full], "the timed change must happen in both"
+        assert set(m_full) == set(g_full) == {"top", "bottom"} and m_lean == {} and g_lean == {}
+    finally:
+        lean.close()
+
+
 def test_removed_object_leaks_no_pixel_ray_or_collision(env):
     c = env.client
     facing = {"robot_pose": (4.7, -1.0, -math.pi / 2)}  # above pallet B, looking down the y axis at it

@@ -135,9 +135,13 @@ class RGBDCamera:
         self._zmax = float(config.max_depth)
 
     def render(
-        self, T_world_optical: np.ndarray, light: dict | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Render once: rgb (H, W, 3) uint8, depth (H, W) float32 metres (invalid 0), raw seg (H, W) int32."""
+        self, T_world_optical: np.ndarray, light: dict | None = None, segmentation: bool = True
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Render once: rgb (H, W, 3) uint8, depth (H, W) float32 metres (invalid 0), raw seg (H, W) int32.
+
+        ``segmentation=False`` skips the seg pass (EGL draws the scene a second time for it; rgb and
+        depth are the same either way) and returns None for seg.
+        """
         kwargs = _light_kwargs(light)
         view = view_matrix(T_world_optical)
         if self.culler is not None:
@@ -149,12 +153,12 @@ class RGBDCamera:
             viewMatrix=view,
             projectionMatrix=self.projection,
             renderer=self._flag,
-            flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+            flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX if segmentation else p.ER_NO_SEGMENTATION_MASK,
             physicsClientId=self.client,
             **kwargs,
         )
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3]
-        seg = np.asarray(seg, dtype=np.int32).reshape(h, w)
+        seg = np.asarray(seg, dtype=np.int32).reshape(h, w) if segmentation else None
         # z = far * near / (far - (far - near) * d), in float64 (float32 d crowds near 1 far away).
         zb = np.asarray(zbuf, dtype=np.float32).reshape(-1)
         depth = np.empty((h, w), np.float32)
@@ -162,13 +166,17 @@ class RGBDCamera:
         return rgb, depth, seg
 
     def observe(
-        self, T_world_optical: np.ndarray, rng: np.random.Generator | None, light: dict | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        self,
+        T_world_optical: np.ndarray,
+        rng: np.random.Generator | None,
+        light: dict | None = None,
+        segmentation: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """:meth:`render`, then the D435 noise on depth (skipped when ``rng`` is None or noise is off).
 
         Noisy readings that leave [min_depth, max_depth] read 0 too, so depth stays in its range.
         """
-        rgb, depth, seg = self.render(T_world_optical, light)
+        rgb, depth, seg = self.render(T_world_optical, light, segmentation)
         if rng is not None and self.noise.config.enabled:
             depth = self.noise.apply(depth, rng, valid_range=(self._zmin, self._zmax))
         return rgb, depth, seg
