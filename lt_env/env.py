@@ -25,6 +25,7 @@ from lt_env.config import EnvConfig, make_config
 from lt_env.robot.base import OmniBase
 from lt_env.robot.odometry import WheelOdometry
 from lt_env.scenario import load_scenario
+from lt_env.sensors import egl_context
 from lt_env.sensors.culling import FrustumCuller
 from lt_env.sensors.renderer import select_renderer
 from lt_env.sensors.rgbd_camera import RGBDCamera
@@ -183,11 +184,18 @@ class LTWarehouseEnv(gym.Env):
         self._require_open()
         if self._culler is not None:
             self._culler.reveal_all()
-        return render_view(self._client, self.config, self.scenario, self.robot.pose2d())
+        if self.renderer != "egl":
+            return render_view(self._client, self.config, self.scenario, self.robot.pose2d())
+        egl_context.bind(self._client, self.config.render_width, self.config.render_height)
+        try:
+            return render_view(self._client, self.config, self.scenario, self.robot.pose2d())
+        finally:
+            egl_context.unbind(self._client)
 
     def close(self):
         if self._client is not None:
             try:
+                egl_context.release(self._client)
                 p.disconnect(physicsClientId=self._client)
             finally:
                 self._client = None

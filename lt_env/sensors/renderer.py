@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import pybullet as p
 
+from lt_env.sensors import egl_context
 from lt_env.sensors.egl_shadow import disable_shadow_pass
 
 __all__ = [
@@ -41,7 +42,7 @@ log = logging.getLogger(__name__)
 
 RENDERERS = ("tiny", "egl")
 ENV_VAR = "LT_ENV_RENDERER"
-_CACHE_VERSION = 2  # 2: EGL timings without the plugin's always-on shadow pass
+_CACHE_VERSION = 3  # 2: EGL timings without the plugin's always-on shadow pass; 3: and into image-sized surfaces
 _EGL_MARGIN = 1.2  # EGL must be this many times faster to be chosen
 _BENCH_SIZES = ((640, 480), (128, 96))
 
@@ -90,6 +91,7 @@ def load_egl(client: int) -> bool:
         log.warning("EGL renderer plugin failed to load (id %d); using TinyRenderer", plugin)
         return False
     disable_shadow_pass(path)  # the plugin ignores shadow=0 (see lt_env.sensors.egl_shadow)
+    egl_context.capture(client)  # its own context and right-sized surfaces (see lt_env.sensors.egl_context)
     # The first two EGL renders of a client come out brighter than all later ones (measured with
     # Mesa llvmpipe); rendering them now, into the empty scene, makes every camera frame a pure
     # function of the scene.
@@ -97,6 +99,7 @@ def load_egl(client: int) -> bool:
         for _ in range(2):
             p.getCameraImage(8, 8, renderer=p.ER_BULLET_HARDWARE_OPENGL, physicsClientId=client)
     except p.error as exc:
+        egl_context.release(client)
         p.unloadPlugin(plugin, physicsClientId=client)
         log.warning("EGL renderer plugin loaded but cannot render (%s); using TinyRenderer", exc)
         return False

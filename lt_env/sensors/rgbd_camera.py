@@ -15,6 +15,7 @@ import numpy as np
 import pybullet as p
 
 from lt_env.config import CameraConfig
+from lt_env.sensors import egl_context
 from lt_env.sensors.camera_model import (
     _check_pose,
     as_intrinsics,
@@ -120,6 +121,7 @@ class RGBDCamera:
         self.far = float(config.far)
         self.projection = projection_matrix(self.K, self.width, self.height, self.near, self.far, renderer)
         self._flag = _RENDERER_FLAGS[renderer]
+        self._egl = renderer == "egl"
         # The stereo error depends on the depth imagers' focal length (87 deg HFOV) at the matcher's own
         # resolution, not the colour K: at 640 px that is ~337 px, so sigma ~6 mm at 1 m with subpixel 0.1.
         # A smaller render is a view of that stream, with the same per-pixel error.
@@ -147,16 +149,22 @@ class RGBDCamera:
         if self.culler is not None:
             self.culler.cull(T_world_optical, self.K, self.width, self.height, self.near, self.far)
         h, w = self.height, self.width
-        _, _, rgba, zbuf, seg = p.getCameraImage(
-            w,
-            h,
-            viewMatrix=view,
-            projectionMatrix=self.projection,
-            renderer=self._flag,
-            flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX if segmentation else p.ER_NO_SEGMENTATION_MASK,
-            physicsClientId=self.client,
-            **kwargs,
-        )
+        if self._egl:
+            egl_context.bind(self.client, w, h)
+        try:
+            _, _, rgba, zbuf, seg = p.getCameraImage(
+                w,
+                h,
+                viewMatrix=view,
+                projectionMatrix=self.projection,
+                renderer=self._flag,
+                flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX if segmentation else p.ER_NO_SEGMENTATION_MASK,
+                physicsClientId=self.client,
+                **kwargs,
+            )
+        finally:
+            if self._egl:
+                egl_context.unbind(self.client)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3]
         seg = np.asarray(seg, dtype=np.int32).reshape(h, w) if segmentation else None
         # z = far * near / (far - (far - near) * d), in float64 (float32 d crowds near 1 far away).
