@@ -316,6 +316,8 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
     head = np.full(nh, -1, np.int64)
     pool_v = np.empty(max(16, 4 * nv, 28 * nh), np.int32)  # seeding pushes at most 27 per seed
     pool_next = np.empty(pool_v.shape[0], np.int32)
+    spare_v = np.empty(pool_v.shape[0], np.int32)  # the compaction's target, reused (fresh pages are slow)
+    spare_n = np.empty(pool_v.shape[0], np.int32)
     used = 0
     stamp = np.full(nv, -1, np.int64)
     tested = np.full(nv, -1, np.int64)  # turn in which a voxel was last tested, and that test's slack
@@ -326,6 +328,10 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
     bound = np.full(nv, -np.inf)  # per owned voxel: least (test distance - stored distance) + drift
     drift = np.zeros(nh)  # per helper: summed bounds on how much any distance to it has dropped
     prev = np.empty(9)
+    max_deg = 1
+    for v in range(nv):
+        max_deg = max(max_deg, ptr[v + 1] - ptr[v])
+    nbr = np.empty(max_deg, np.int32)  # the neighbours of one candidate that its helper does not own
     for h in range(nh):
         n = seeds[h]
         g = owner[n]
@@ -345,6 +351,7 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                 continue  # same leaves and centroid as in the previous round: no steal possible
             turn += 1
             m_c = 0
+            n_foreign = 27  # foreign neighbours of the candidates (27: room for the zombie's)
             e = head[h]
             head[h] = -1
             while e >= 0:
@@ -354,11 +361,15 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                     stamp[v] = turn
                     cand[m_c] = v
                     m_c += 1
+                    n_foreign += foreign[v]
             if zombie[h] >= 0 and stamp[zombie[h]] != turn:
                 cand[m_c] = zombie[h]
                 m_c += 1
-            # room for this turn: each steal (at most one per voxel) pushes at most 27 entries
-            need = used + 27 * min(26 * m_c, nv) + m_c + 1
+            # room for this turn: at most n_foreign steals, each pushing the stolen voxel and those of the
+            # loser's voxels beside it that become foreign (each at most once per turn: h's steals only
+            # raise the counts of other helpers' voxels), then the survivors
+            n_foreign = min(n_foreign, nv)
+            need = used + n_foreign + min(26 * n_foreign, nv) + m_c
             if need > pool_v.shape[0]:
                 pool_v, pool_next = _grow(pool_v, pool_next, used, need)
             for j in range(m_c):
@@ -367,10 +378,15 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                 if prune and own and bound[v] - drift[h] > _BOUND_EPS:
                     continue  # every test of v fails by more than h's centroid has moved since
                 slack = np.inf
+                # collected first without branches (owner[n] != h is unpredictable); only the tested voxel
+                # can change owner in this loop and it is not listed twice, so the list stays exact
+                c = 0
                 for k in range(ptr[v], ptr[v + 1]):
                     n = idx[k]
-                    if owner[n] == h:
-                        continue
+                    nbr[c] = n
+                    c += owner[n] != h
+                for q in range(c):
+                    n = nbr[q]
                     if prune and tested[n] == turn:  # failed earlier this turn: same outcome
                         slack = min(slack, tslack[n])
                         continue
@@ -431,8 +447,10 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
             for e in range(used):
                 v = pool_v[e]
                 live += owner[v] >= 0 and foreign[v] > 0
-            new_v = np.empty(max(16, 4 * nv, 2 * live), np.int32)
-            new_n = np.empty(new_v.shape[0], np.int32)
+            if spare_v.shape[0] < 2 * live:
+                spare_v = np.empty(max(2 * spare_v.shape[0], 2 * live), np.int32)
+                spare_n = np.empty(spare_v.shape[0], np.int32)
+            new_v, new_n = spare_v, spare_n
             u2 = 0
             for h in range(nh):
                 e = head[h]
@@ -442,6 +460,7 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
                     e = pool_next[e]
                     if owner[v] == h and foreign[v] > 0:
                         u2 = _push(new_v, new_n, head, h, v, u2)
+            spare_v, spare_n = pool_v, pool_next
             pool_v, pool_next, used = new_v, new_n, u2
         if not changed and it >= 2:
             break
