@@ -4,7 +4,8 @@
 Profiles: ``d435`` (2 cameras 640x480 RGB-D), ``rl`` (2 cameras 128x96), ``rl-lean`` (the same with
 ``ground_truth_masks=False``: no seg renders) and ``blind`` (no cameras).
 The baseline, measured in the same run on the same env and robot pose, is the bare ``getCameraImage``
-calls of the same cameras (same matrices, flags and light) for camera profiles and the bare
+calls of the same cameras (same matrices, flags and light; EGL: into the plugin's own 1024x768 surface,
+as PyBullet alone renders, with a second line for the env's image-sized surfaces) for camera profiles and the bare
 ``stepSimulation`` substeps for ``blind``; ratio = baseline time / env step time (1.0 = no overhead).
 Also: RSS before/after 10k blind steps, the ``d435`` step in sessions 0-3 (light and sensor ageing cost
 extra), and the cost of a session change (``reset()`` to the next
@@ -30,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import gymnasium as gym  # noqa: E402
 
 import lt_env  # noqa: E402,F401
+from lt_env.sensors import egl_context  # noqa: E402
 from lt_env.sensors.camera_model import view_matrix  # noqa: E402
 from lt_env.sensors.rgbd_camera import _light_kwargs  # noqa: E402
 
@@ -91,10 +93,12 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
             masks = env.config.ground_truth_masks
             flags = p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX if masks else p.ER_NO_SEGMENTATION_MASK
 
-            def render_all(cull: bool):
+            def render_all(cull: bool, own_surface: bool = False):
                 for cam, T, view in calls:
                     if cull:
                         culler.cull(T, cam.K, cam.width, cam.height, cam.near, cam.far)
+                    if own_surface:
+                        egl_context.bind(c, cam.width, cam.height)
                     p.getCameraImage(
                         cam.width,
                         cam.height,
@@ -105,6 +109,8 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
                         physicsClientId=c,
                         **light,
                     )
+                    if own_surface:
+                        egl_context.unbind(c)
 
             def bare():
                 if culler is not None:
@@ -114,6 +120,8 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
             fns["bare"] = bare
             if culler is not None:
                 fns["culled"] = lambda: render_all(True)
+            if env.renderer == "egl":  # the env's own renders: its context, into image-sized surfaces
+                fns["own"] = lambda: render_all(False, own_surface=True)
             baseline = f"getCameraImage x{len(calls)}"
         else:
             substeps = env._substeps
@@ -139,6 +147,10 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
             result["culled_render_ms"] = t["culled"] * 1e3
             result["overhead_ms"] = (t["env"] - t["culled"]) * 1e3
             result["ratio_to_culled_render"] = t["culled"] / t["env"]
+        if "own" in t:
+            result["own_render_ms"] = t["own"] * 1e3
+            result["overhead_ms"] = (t["env"] - t["own"]) * 1e3
+            result["ratio_to_own_render"] = t["own"] / t["env"]
         return result
     finally:
         env.close()
@@ -239,6 +251,11 @@ def main() -> int:
             print(
                 f"{r['profile']}: frustum-culled render {r['culled_render_ms']:.3f} ms; env overhead beyond it "
                 f"{r['overhead_ms']:.3f} ms (ratio culled render / env step {r['ratio_to_culled_render']:.3f})"
+            )
+        if "own_render_ms" in r:
+            print(
+                f"{r['profile']}: the same renders into image-sized surfaces (as the env) {r['own_render_ms']:.3f} ms; "
+                f"env overhead beyond them {r['overhead_ms']:.3f} ms (ratio {r['ratio_to_own_render']:.3f})"
             )
     mem = bench_memory(1000 if args.quick else args.memory_steps)
     print(
