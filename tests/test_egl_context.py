@@ -83,3 +83,32 @@ def test_close_releases_the_context_record():
     assert c not in egl_context._TARGETS
     egl_context.bind(c, 64, 48)  # unknown clients are left alone
     egl_context.unbind(c)
+
+
+def _renderer_in_child(queue) -> None:
+    env = gym.make("LTWarehouse-v0", **KW)
+    obs, _ = env.reset(seed=0)
+    queue.put((env.unwrapped.renderer, obs["rgb_top"].shape))
+    env.close()
+
+
+def test_a_process_forked_after_egl_falls_back_to_tinyrenderer_instead_of_hanging():
+    """Mesa's EGL state does not survive a fork (AsyncVectorEnv's default on Linux, after its dummy env):
+    the forked env warns and renders with TinyRenderer; spawn / forkserver workers keep EGL."""
+    import multiprocessing as mp
+
+    env = _make()
+    env.reset(seed=0)
+    ctx = mp.get_context("fork")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_renderer_in_child, args=(queue,))
+    proc.start()
+    try:
+        renderer, shape = queue.get(timeout=120)
+    finally:
+        proc.join(timeout=30)
+        if proc.is_alive():
+            proc.kill()
+        env.close()
+    assert renderer == "tiny" and shape == (48, 64, 3)
+    assert proc.exitcode == 0

@@ -42,6 +42,7 @@ log = logging.getLogger(__name__)
 
 RENDERERS = ("tiny", "egl")
 ENV_VAR = "LT_ENV_RENDERER"
+_EGL_PID: int | None = None  # the process that set EGL up: a process forked from it cannot use it
 _CACHE_VERSION = 3  # 2: EGL timings without the plugin's always-on shadow pass; 3: and into image-sized surfaces
 _EGL_MARGIN = 1.2  # EGL must be this many times faster to be chosen
 _BENCH_SIZES = ((640, 480), (128, 96))
@@ -82,6 +83,15 @@ def load_egl(client: int) -> bool:
     if path is None:
         log.warning("EGL renderer plugin not found in the pybullet installation; using TinyRenderer")
         return False
+    global _EGL_PID
+    if _EGL_PID is not None and _EGL_PID != os.getpid():
+        log.warning(
+            "EGL was set up in process %d before it forked this one (pid %d); EGL's driver state does not "
+            "survive a fork (rendering would hang), so this env uses TinyRenderer. Start worker processes "
+            "with the 'spawn' or 'forkserver' context, e.g. gymnasium.vector.AsyncVectorEnv(..., "
+            "context='spawn'), to render with EGL in them", _EGL_PID, os.getpid())
+        return False
+    _EGL_PID = os.getpid()
     try:
         plugin = p.loadPlugin(path, "_eglRendererPlugin", physicsClientId=client)
     except p.error as exc:
