@@ -186,11 +186,8 @@ class LTWarehouseEnv(gym.Env):
             self._culler.reveal_all()
         if self.renderer != "egl":
             return render_view(self._client, self.config, self.scenario, self.robot.pose2d())
-        egl_context.bind(self._client, self.config.render_width, self.config.render_height)
-        try:
+        with egl_context.bound(self._client, self.config.render_width, self.config.render_height):
             return render_view(self._client, self.config, self.scenario, self.robot.pose2d())
-        finally:
-            egl_context.unbind(self._client)
 
     def close(self):
         if self._client is not None:

@@ -21,6 +21,7 @@ import json
 import statistics
 import sys
 import time
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -97,20 +98,17 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
                 for cam, T, view in calls:
                     if cull:
                         culler.cull(T, cam.K, cam.width, cam.height, cam.near, cam.far)
-                    if own_surface:
-                        egl_context.bind(c, cam.width, cam.height)
-                    p.getCameraImage(
-                        cam.width,
-                        cam.height,
-                        viewMatrix=view,
-                        projectionMatrix=cam.projection,
-                        renderer=cam._flag,
-                        flags=flags,
-                        physicsClientId=c,
-                        **light,
-                    )
-                    if own_surface:
-                        egl_context.unbind(c)
+                    with egl_context.bound(c, cam.width, cam.height) if own_surface else nullcontext():
+                        p.getCameraImage(
+                            cam.width,
+                            cam.height,
+                            viewMatrix=view,
+                            projectionMatrix=cam.projection,
+                            renderer=cam._flag,
+                            flags=flags,
+                            physicsClientId=c,
+                            **light,
+                        )
 
             def bare():
                 if culler is not None:

@@ -2,8 +2,8 @@
 
 PyBullet's EGL plugin creates one EGL context per client and never makes it current again: the context
 created last renders every client's images, so in a process with two EGL envs the first one's camera
-images show the other's scene. The plugin also draws into a 1024x768 pbuffer whatever the image size,
-and clears all of it (colour and depth) for every pass, a large share of a small render on Mesa's
+images show the other's scene. The plugin also draws into a pbuffer of at least 1024x768 whatever the image
+size, and clears all of it (colour and depth) for every pass, a large share of a small render on Mesa's
 llvmpipe. :func:`capture` records a client's context right after the plugin created it; around each
 of the env's own renders :func:`bind` makes it current with a pbuffer of exactly the image size (one
 surface per size, kept) and :func:`unbind` puts the plugin's surface back, so a ``getCameraImage`` of
@@ -17,9 +17,11 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import logging
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
-__all__ = ["bind", "capture", "release", "unbind"]
+__all__ = ["bind", "bound", "capture", "release", "unbind"]
 
 log = logging.getLogger(__name__)
 
@@ -120,10 +122,20 @@ def bind(client: int, width: int, height: int) -> None:
 
 def unbind(client: int) -> None:
     """Make ``client``'s context current with the plugin's own surface again, as PyBullet leaves it, so that
-    a ``getCameraImage`` call of the user's own (any size up to 1024x768) renders as without this module."""
+    a ``getCameraImage`` call of the user's own renders as without this module."""
     t = _TARGETS.get(client)
     if t is not None and not _EGL.eglMakeCurrent(t.display, t.original, t.original, t.context):
         raise RuntimeError(f"EGL: cannot make client {client}'s context current (error 0x{_EGL.eglGetError():x})")
+
+
+@contextmanager
+def bound(client: int, width: int, height: int) -> Iterator[None]:
+    """:func:`bind` for the renders inside the block, :func:`unbind` after it."""
+    bind(client, width, height)
+    try:
+        yield
+    finally:
+        unbind(client)
 
 
 def release(client: int) -> None:

@@ -9,6 +9,7 @@ corrupter (:class:`~lt_env.sensors.depth_noise.D435DepthNoise`) applied to the c
 from __future__ import annotations
 
 import math
+from contextlib import nullcontext
 from typing import Any
 
 import numpy as np
@@ -149,9 +150,7 @@ class RGBDCamera:
         if self.culler is not None:
             self.culler.cull(T_world_optical, self.K, self.width, self.height, self.near, self.far)
         h, w = self.height, self.width
-        if self._egl:
-            egl_context.bind(self.client, w, h)
-        try:
+        with egl_context.bound(self.client, w, h) if self._egl else nullcontext():
             _, _, rgba, zbuf, seg = p.getCameraImage(
                 w,
                 h,
@@ -162,9 +161,6 @@ class RGBDCamera:
                 physicsClientId=self.client,
                 **kwargs,
             )
-        finally:
-            if self._egl:
-                egl_context.unbind(self.client)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3]
         seg = np.asarray(seg, dtype=np.int32).reshape(h, w) if segmentation else None
         # z = far * near / (far - (far - near) * d), in float64 (float32 d crowds near 1 far away).
