@@ -14,6 +14,7 @@ however it is reached: everything in it is drawn from (seed, k).
 from __future__ import annotations
 
 import os
+from contextlib import nullcontext
 from typing import Any
 
 import gymnasium as gym
@@ -184,10 +185,10 @@ class LTWarehouseEnv(gym.Env):
         self._require_open()
         if self._culler is not None:
             self._culler.reveal_all()
-        if self.renderer != "egl":
-            return render_view(self._client, self.config, self.scenario, self.robot.pose2d())
-        with egl_context.bound(self._client, self.config.render_width, self.config.render_height):
-            return render_view(self._client, self.config, self.scenario, self.robot.pose2d())
+        cfg = self.config
+        egl = self.renderer == "egl"
+        with egl_context.bound(self._client, cfg.render_width, cfg.render_height) if egl else nullcontext():
+            return render_view(self._client, cfg, self.scenario, self.robot.pose2d())
 
     def close(self):
         if self._client is not None:

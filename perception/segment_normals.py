@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from perception.segmentation.voxel_grid import _eig_small  # PCL eigen33, shared with the voxel normals
+from perception.segmentation.voxel_grid import eigen33
 
 __all__ = ["segment_normals"]
 
@@ -237,7 +237,7 @@ def _knn_normals(points, order, starts, counts, k, cell_size, rows, row_lb, ring
             A[1, 1] = s11 / kk - m1 * m1
             A[1, 2] = A[2, 1] = s12 / kk - m1 * m2
             A[2, 2] = s22 / kk - m2 * m2
-            _, nrm[0], nrm[1], nrm[2] = _eig_small(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
+            _, nrm[0], nrm[1], nrm[2] = eigen33(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
             if not (np.isfinite(nrm[0]) and np.isfinite(nrm[1]) and np.isfinite(nrm[2])):
                 _smallest_eigvec(A, V, nrm)  # a degenerate covariance (e.g. collinear points)
             sgn = -1.0 if nrm[0] * x + nrm[1] * y + nrm[2] * z > 0.0 else 1.0  # turned to the origin

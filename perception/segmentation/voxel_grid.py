@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-__all__ = ["VoxelGrid", "compute_voxel_normals", "plane_normal", "voxelize"]
+__all__ = ["VoxelGrid", "compute_voxel_normals", "eigen33", "plane_normal", "voxelize"]
 
 _FLT_EPS = float(np.finfo(np.float32).eps)
 
@@ -335,7 +335,7 @@ def voxelize(
 
 
 @nb.njit(cache=True, inline="always")
-def _eig_small(a00, a01, a02, a11, a12, a22):
+def eigen33(a00, a01, a02, a11, a12, a22):
     """PCL eigen33 on a symmetric 3x3: (smallest eigenvalue, eigenvector via row cross products)."""
     scale = max(abs(a00), abs(a01), abs(a02), abs(a11), abs(a12), abs(a22))
     if scale <= 1.1754943508222875e-38:
@@ -387,8 +387,8 @@ def _eig_small(a00, a01, a02, a11, a12, a22):
 
 @nb.njit(cache=True)
 def _smallest_eigvec(m: np.ndarray, out: np.ndarray) -> float:
-    """Array form of ``_eig_small``: writes the eigenvector to out, returns the eigenvalue."""
-    lam, out[0], out[1], out[2] = _eig_small(m[0, 0], m[0, 1], m[0, 2], m[1, 1], m[1, 2], m[2, 2])
+    """Array form of ``eigen33``: writes the eigenvector to out, returns the eigenvalue."""
+    lam, out[0], out[1], out[2] = eigen33(m[0, 0], m[0, 1], m[0, 2], m[1, 1], m[1, 2], m[2, 2])
     return lam
 
 
@@ -405,7 +405,7 @@ def _normal_from_moments(n, m, cx, cy, cz, vx, vy, vz):
     a11 = m[6] / n - my * my
     a12 = m[7] / n - my * mz
     a22 = m[8] / n - mz * mz
-    lam, nx, ny, nz = _eig_small(a00, a01, a02, a11, a12, a22)
+    lam, nx, ny, nz = eigen33(a00, a01, a02, a11, a12, a22)
     tr = a00 + a11 + a22
     curv = abs(lam / tr) if tr != 0 else 0.0
     if (vx - cx) * nx + (vy - cy) * ny + (vz - cz) * nz < 0:
