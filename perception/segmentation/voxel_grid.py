@@ -4,7 +4,9 @@ voxel normals of ``SupervoxelClustering::computeVoxelData`` (PCL 1.13).
 - grid: the bounding box of the finite (optionally transformed) points, grown to a power-of-two cube
   centred on it; key = trunc((p - min) / resolution); leaves in depth-first (Morton, x major) order;
   voxel xyz / rgb = mean of its points;
-- adjacency: the 27 keys around a voxel, itself included;
+- adjacency: the 27 keys around a voxel, itself included (self first, then per forward offset the voxel
+  behind and the one ahead), looked up in a dense table over each occupied (x, y) column's kz range, or
+  in the key hash table where that table would be large (a sparse grid);
 - normal: PCA (PCL ``eigen33``: closed-form smallest eigenvalue, eigenvector from row cross products)
   over the voxel, its neighbours and their neighbours with repeats, flipped towards the viewpoint;
   NaN only where PCL's float32 ``eigen33`` gives NaN: fewer than 3 voxels or all three row cross
@@ -145,11 +147,12 @@ def _point_codes(g, valid, origin, res, dims):
 @nb.njit(cache=True, error_model="numpy")
 def _hash_voxels(pc, size):
     """Voxel id (first-seen order) of each point code via an open-addressing table of ``size`` slots
-    (a power of two); ok is False when the table would pass half full (the caller retries bigger).
+    (a power of two; returned: code -> id); ok is False when the table would pass half full (the caller
+    retries bigger).
     Kept apart from ``_point_codes``: the fused loop compiles to slower code."""
     n = pc.shape[0]
     table_keys = np.full(size, -1, np.int64)
-    table_vals = np.empty(size, np.int64)
+    table_vals = np.empty(size, np.int32)
     first = np.full(n, -1, np.int64)
     nv = 0
     last_code = np.int64(-1)
@@ -162,7 +165,7 @@ def _hash_voxels(pc, size):
             h = _hash_slot(table_keys, c)
             if table_keys[h] == -1:
                 if 2 * (nv + 1) > size:
-                    return first, np.zeros(0, np.int64), False
+                    return first, np.zeros(0, np.int64), table_keys, table_vals, False
                 table_keys[h] = c
                 table_vals[h] = nv
                 last_id = nv
@@ -175,123 +178,180 @@ def _hash_voxels(pc, size):
     for u in range(size):
         if table_keys[u] != -1:
             codes[table_vals[u]] = table_keys[u]
-    return first, codes, True
-
-
-# The 13 "forward" neighbour offsets (dx, dy, dz) in the order their pairs enter the CSR lists; each
-# (dx, dy) row holds consecutive dz, so one merge pass per row finds up to three of them.
-_ROWS = ((0, 0, 1, 0), (0, 1, -1, 1), (1, -1, -1, 4), (1, 0, -1, 7), (1, 1, -1, 10))  # dx, dy, first dz, first k
+    return first, codes, table_keys, table_vals, True
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _neighbour_pairs(codes, lin, dims):
-    """Voxel pairs at each of the 13 forward offsets (per offset k in sorted-code order: ``pairs[k, :cnt[k]]``,
-    as positions in the sorted codes), from a merge-join of the sorted linear codes with each shifted
-    (dx, dy) row of the 3x3x3 block; degrees per voxel id."""
-    ny, nz = dims[1] + 2, dims[2] + 2
+def _radix_argsort(vals: np.ndarray, nbits: int) -> np.ndarray:
+    """Argsort of distinct non-negative integers below 2**nbits by LSD radix passes (several times faster
+    than numpy's comparison sort; distinct values make any sort's permutation the same)."""
+    n = vals.shape[0]
+    npass = max(1, (nbits + 10) // 11)
+    width = (nbits + npass - 1) // npass
+    nb_ = 1 << width
+    hist = np.zeros((npass, nb_ + 1), np.int64)
+    for i in range(n):
+        v = vals[i]
+        for p in range(npass):
+            hist[p, ((v >> (p * width)) & (nb_ - 1)) + 1] += 1
+    key = vals.copy()
+    perm = np.arange(n).astype(np.int32)
+    key2 = np.empty_like(key)
+    perm2 = np.empty_like(perm)
+    for p in range(npass):
+        h = hist[p]
+        for d in range(nb_):
+            h[d + 1] += h[d]
+        shift = p * width
+        for i in range(n):
+            d = (key[i] >> shift) & (nb_ - 1)
+            o = h[d]
+            h[d] = o + 1
+            key2[o] = key[i]
+            perm2[o] = perm[i]
+        key, key2 = key2, key
+        perm, perm2 = perm2, perm
+    return perm
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _grid_order(codes, ny, nz):
+    """Depth-first (Morton) order of the voxels: rank of each voxel id and the keys in rank order."""
     nv = codes.shape[0]
-    sc_codes = codes[lin]
-    deg_s = np.ones(nv, np.int64)  # self
-    pairs_a = np.empty((13, nv), np.int32)
-    pairs_b = np.empty((13, nv), np.int32)
-    cnt = np.zeros(13, np.int64)
-    for row in range(5):
-        dx, dy, dz0, k0 = _ROWS[row]
-        span = 1 - dz0 + 1  # dz from dz0 to 1
-        lo_off = (dx * ny + dy) * nz + dz0
-        j = 0
-        for i in range(nv):
-            lo = sc_codes[i] + lo_off
-            while j < nv and sc_codes[j] < lo:
-                j += 1
-            if j == nv:
-                break
-            m = j
-            while m < nv and sc_codes[m] - lo < span:
-                k = k0 + (sc_codes[m] - lo)
-                c = cnt[k]
-                pairs_a[k, c] = i
-                pairs_b[k, c] = m
-                cnt[k] = c + 1
-                deg_s[i] += 1
-                deg_s[m] += 1
-                m += 1
-    deg = np.empty(nv, np.int64)
-    for i in range(nv):
-        deg[lin[i]] = deg_s[i]
-    keys = np.empty((nv, 3), np.int64)
+    kid = np.empty((nv, 3), np.int32)
     mort = np.empty(nv, np.int64)
+    kmax = 0
     for v in range(nv):
         c = codes[v]
-        kz = c % nz - 1
-        ky = (c // nz) % ny - 1
-        kx = c // (nz * ny) - 1
-        keys[v, 0], keys[v, 1], keys[v, 2] = kx, ky, kz
+        kx, ky, kz = c // (nz * ny) - 1, (c // nz) % ny - 1, c % nz - 1
+        kid[v, 0], kid[v, 1], kid[v, 2] = kx, ky, kz
         mort[v] = _morton(kx, ky, kz)
-    return pairs_a, pairs_b, cnt, deg, keys, mort
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _grid_csr(order, lin, pairs_a, pairs_b, cnt, deg):
-    """Rank of each voxel in depth-first (Morton) order and the neighbour CSR in that order: self first,
-    then per offset k the voxel behind (-k) and the one ahead (+k).
-
-    Kept apart from ``_grid_means``: fused into one kernel both loops compile to slower code.
-    """
-    nv = order.shape[0]
+        kmax = max(kmax, kx, ky, kz)
+    depth = 1
+    while (1 << depth) <= kmax:
+        depth += 1
+    order = _radix_argsort(mort, 3 * depth)
     rank = np.empty(nv, np.int64)
+    keys = np.empty((nv, 3), np.int64)
     for r in range(nv):
-        rank[order[r]] = r
-    ptr = np.zeros(nv + 1, np.int64)
-    for v in range(nv):
-        ptr[rank[v] + 1] = deg[v]
-    for v in range(nv):
-        ptr[v + 1] += ptr[v]
-    fill = ptr[:-1].copy()
-    idx = np.empty(ptr[nv], np.int32)  # half the memory traffic of int64 in the expansion's hot loops
-    for r in range(nv):
-        idx[fill[r]] = r
-        fill[r] += 1
-    rank_s = np.empty(nv, np.int64)  # rank of each sorted position
-    for i in range(nv):
-        rank_s[i] = rank[lin[i]]
-    for k in range(13):
-        for e in range(cnt[k]):
-            a = rank_s[pairs_a[k, e]]
-            b = rank_s[pairs_b[k, e]]
-            idx[fill[a]] = b
-            fill[a] += 1
-            idx[fill[b]] = a
-            fill[b] += 1
-    return rank, ptr, idx
+        v = order[r]
+        rank[v] = r
+        keys[r, 0], keys[r, 1], keys[r, 2] = kid[v, 0], kid[v, 1], kid[v, 2]
+    return rank, keys
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _grid_means(rank, first, pts, cols, keys):
-    """Voxel means of the points (summed in point order), counts, keys in rank order; ``first`` (voxel
-    id per point) is overwritten with the voxel rank (point -> voxel) and returned."""
-    nv = rank.shape[0]
+def _column_table(keys, nx, ny, max_size):
+    """Dense rank lookup by (x, y) column: ``colmap`` (nx * ny cells of the padded x-y extent) -> column,
+    per column (offset into ``tab``, lowest kz, highest start of a 3-cell query) and ``tab``: the ranks
+    over the column's kz range padded by 3 empty cells at each end (-1 where empty), so that a query
+    clamped into it needs no bounds checks; column 0 is an empty one for empty cells.  ``tab`` is empty
+    where it would exceed ``max_size`` cells (far-apart voxels in a column)."""
+    nv = keys.shape[0]
+    colmap = np.zeros(nx * ny, np.int32)
+    lo = np.empty(nv + 1, np.int64)
+    hi = np.empty(nv + 1, np.int64)
+    ncols = 1
+    for r in range(nv):
+        cell = (keys[r, 0] + 1) * ny + keys[r, 1] + 1
+        c = colmap[cell]
+        kz = keys[r, 2]
+        if c == 0:
+            colmap[cell] = ncols
+            lo[ncols] = hi[ncols] = kz
+            ncols += 1
+        else:
+            lo[c] = min(lo[c], kz)
+            hi[c] = max(hi[c], kz)
+    cols = np.empty((ncols, 3), np.int64)
+    cols[0, 0], cols[0, 1], cols[0, 2] = 0, 0, 0
+    size = 3
+    for c in range(1, ncols):
+        cols[c, 0], cols[c, 1], cols[c, 2] = size, lo[c], hi[c] - lo[c] + 4
+        size += hi[c] - lo[c] + 7
+    if size > max_size:
+        return colmap, cols, np.zeros(0, np.int32)
+    tab = np.full(size, -1, np.int32)
+    for r in range(nv):
+        c = colmap[(keys[r, 0] + 1) * ny + keys[r, 1] + 1]
+        tab[cols[c, 0] + keys[r, 2] - cols[c, 1] + 3] = r
+    return colmap, cols, tab
+
+
+# Neighbour list order (PCL's): self, then for each of the 13 forward offsets (0, 0, 1), (0, 1, -1..1),
+# (1, -1, -1..1), (1, 0, -1..1), (1, 1, -1..1) the voxel behind and the one ahead; as 9 (dx + 1) + 3 (dy + 1)
+# + dz + 1.
+_FWD = [(0, 0, 1)] + [(dx, dy, dz) for dx, dy in ((0, 1), (1, -1), (1, 0), (1, 1)) for dz in (-1, 0, 1)]
+_NBR_ORDER = np.array([9 * (s * dx + 1) + 3 * (s * dy + 1) + s * dz + 1 for dx, dy, dz in _FWD for s in (-1, 1)],
+                      np.int64)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals, rank):
+    """Neighbour CSR in rank order (see ``_NBR_ORDER``) from the column table, or where that is empty
+    from probes of the code -> voxel id hash table."""
+    nv = keys.shape[0]
+    dense = tab.shape[0] > 0
+    ptr = np.empty(nv + 1, np.int64)
+    # each list's stores may run one slot past it; pages past the last are never touched, so a slice
+    # (no copy) trims the slack
+    idx = np.empty(27 * nv + 1, np.int32)
+    nb27 = np.empty(27, np.int64)
+    p = 0
+    for r in range(nv):
+        kx, ky, kz = keys[r, 0], keys[r, 1], keys[r, 2]
+        if dense:
+            cell = (kx + 1) * ny + ky + 1
+            for j in range(9):
+                c = colmap[cell + (j // 3 - 1) * ny + j % 3 - 1]
+                o = cols[c, 0]
+                q = o + min(max(kz - cols[c, 1] + 2, 0), cols[c, 2])
+                nb27[3 * j], nb27[3 * j + 1], nb27[3 * j + 2] = tab[q], tab[q + 1], tab[q + 2]
+        else:
+            code = ((kx + 1) * ny + ky + 1) * nz + kz + 1
+            for e in range(27):
+                t = code + ((e // 9 - 1) * ny + (e // 3) % 3 - 1) * nz + e % 3 - 1
+                h = _hash_slot(hash_keys, t)
+                nb27[e] = rank[hash_vals[h]] if hash_keys[h] == t else -1
+        ptr[r] = p
+        idx[p] = r
+        p += 1
+        for e in range(26):
+            v = nb27[_NBR_ORDER[e]]
+            idx[p] = v
+            p += v >= 0
+    ptr[nv] = p
+    return ptr, idx[:p]
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _grid_means(first, rank_id, pts, cols):
+    """Voxel means of the points (summed in point order, per first-seen voxel id for locality) and counts
+    in rank order; ``first`` (voxel id per point) is overwritten with the voxel rank and returned."""
+    nv = rank_id.shape[0]
     n = first.shape[0]
-    xyz = np.zeros((nv, 3))
-    rgb = np.zeros((nv, 3))
-    counts = np.zeros(nv, np.int64)
-    point_voxel = first
+    sums = np.zeros((nv, 6))
+    cnt = np.zeros(nv, np.int64)
+    for i in range(n):
+        v = first[i]
+        if v >= 0:
+            cnt[v] += 1
+            for d in range(3):
+                sums[v, d] += pts[i, d]
+                sums[v, 3 + d] += cols[i, d]
+    xyz = np.empty((nv, 3))
+    rgb = np.empty((nv, 3))
+    counts = np.empty(nv, np.int64)
+    for v in range(nv):
+        r = rank_id[v]
+        counts[r] = cnt[v]
+        for d in range(3):
+            xyz[r, d] = sums[v, d] / cnt[v]
+            rgb[r, d] = sums[v, 3 + d] / cnt[v]
     for i in range(n):
         if first[i] >= 0:
-            r = rank[first[i]]
-            point_voxel[i] = r
-            counts[r] += 1
-            for d in range(3):
-                xyz[r, d] += pts[i, d]
-                rgb[r, d] += cols[i, d]
-    okeys = np.empty((nv, 3), np.int64)
-    for v in range(nv):
-        r = rank[v]
-        for d in range(3):
-            xyz[r, d] /= counts[r]
-            rgb[r, d] /= counts[r]
-            okeys[r, d] = keys[v, d]
-    return point_voxel, xyz, rgb, counts, okeys
+            first[i] = rank_id[first[i]]
+    return first, xyz, rgb, counts
 
 
 def voxelize(
@@ -318,15 +378,19 @@ def voxelize(
     while size < n:  # at most half full for up to n / 2 voxels (noisy depth fills ~n / 2)
         size *= 2
     pc = _point_codes(g, valid, origin, res, dims)
-    first, codes, ok = _hash_voxels(pc, size)
+    first, codes, hash_keys, hash_vals, ok = _hash_voxels(pc, size)
     while not ok:
         size *= 4
-        first, codes, ok = _hash_voxels(pc, size)
-    lin = np.argsort(codes)  # numpy's sort is several times faster than numba's
-    pa, pb, cnt, deg, keys, mort = _neighbour_pairs(codes, lin, dims)
-    rank, ptr, idx = _grid_csr(np.argsort(mort), lin, pa, pb, cnt, deg)
-    point_voxel, xyz, rgb, cnt, keys = _grid_means(rank, first, p32,
-                                                   np.ascontiguousarray(colors255, dtype=np.float32), keys)
+        first, codes, hash_keys, hash_vals, ok = _hash_voxels(pc, size)
+    nx, ny, nz = int(dims[0]) + 2, int(dims[1]) + 2, int(dims[2]) + 2
+    rank, keys = _grid_order(codes, ny, nz)
+    max_size = 16 * len(codes) + (1 << 16)  # else probe the hash table: slower, but memory stays O(n)
+    if nx * ny <= max_size:
+        colmap, cols, tab = _column_table(keys, nx, ny, max_size)
+    else:
+        colmap, cols, tab = np.zeros(0, np.int32), np.zeros((0, 3), np.int64), np.zeros(0, np.int32)
+    ptr, idx = _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals, rank)
+    point_voxel, xyz, rgb, cnt = _grid_means(first, rank, p32, np.ascontiguousarray(colors255, dtype=np.float32))
     return VoxelGrid(xyz, rgb, keys, point_voxel, cnt, ptr, idx)
 
 

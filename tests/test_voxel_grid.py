@@ -1,0 +1,50 @@
+"""voxelize's adjacency against a brute-force 27-neighbourhood, on the dense column table and on both
+hash-table fallbacks (a wide x-y extent, far-apart voxels in the columns)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from perception.segmentation.voxel_grid import _morton, voxelize
+
+_FWD = [(0, 0, 1)] + [(dx, dy, dz) for dx, dy in ((0, 1), (1, -1), (1, 0), (1, 1)) for dz in (-1, 0, 1)]
+
+
+def _expected_lists(keys: np.ndarray) -> list[list[int]]:
+    """Self, then per forward offset the voxel behind and the one ahead (PCL's order)."""
+    at = {tuple(k): r for r, k in enumerate(keys.tolist())}
+    out = []
+    for r, k in enumerate(keys.tolist()):
+        lst = [r]
+        for off in _FWD:
+            for s in (-1, 1):
+                q = at.get(tuple(k[d] + s * off[d] for d in range(3)))
+                if q is not None:
+                    lst.append(q)
+        out.append(lst)
+    return out
+
+
+def _clouds():
+    rng = np.random.default_rng(3)
+    compact = rng.normal(size=(4000, 3)) * 0.05 + [0, 0, 1]
+    wide = np.concatenate([compact, [[500.0, 500.0, 1.0], [-500.0, 0.0, 1.0]]])  # x-y table too big
+    x, y = np.meshgrid(np.arange(0.0, 1.0, 0.01) + 0.005, np.arange(0.0, 1.0, 0.01) + 0.005)
+    plane = np.stack([x.ravel(), y.ravel(), np.ones(x.size)], 1)
+    planes = np.concatenate([plane, plane + [0, 0, 1.5]])  # every column 150 voxels tall: kz table too big
+    return {"compact": compact, "wide": wide, "planes": planes}
+
+
+@pytest.mark.parametrize("name", ["compact", "wide", "planes"])
+def test_neighbour_lists_match_brute_force(name: str) -> None:
+    pts = _clouds()[name]
+    g = voxelize(pts, np.zeros((len(pts), 3), np.uint8), 0.01)
+    mort = [_morton(*k) for k in g.keys.tolist()]
+    assert mort == sorted(mort)
+    got = [g.nbr_idx[g.nbr_ptr[r]:g.nbr_ptr[r + 1]].tolist() for r in range(len(g.keys))]
+    assert got == _expected_lists(g.keys)
+    assert g.nbr_idx.dtype == np.int32 and g.nbr_ptr[-1] == len(g.nbr_idx)
+    np.testing.assert_array_equal(np.bincount(g.point_voxel, minlength=len(g.keys)), g.counts)
+    for r in (0, len(g.keys) // 2, len(g.keys) - 1):
+        np.testing.assert_allclose(g.xyz[r], pts[g.point_voxel == r].astype(np.float32).mean(0), rtol=1e-6)
