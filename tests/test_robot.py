@@ -279,7 +279,7 @@ def test_reset_zeroes_the_command(world):
 def test_floor_exclusion_keeps_racks_of_the_same_body(world):
     c, _ = world
     robot = _robot(world)
-    # A static multibody whose base is a floor slab and whose link is a wall (as the world builder does).
+    # A static multibody: a floor slab base with a wall link (the world builder's merge_static=True layout).
     slab = p.createCollisionShape(p.GEOM_BOX, halfExtents=[5, 5, 0.05], physicsClientId=c)
     wall = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.1, 2, 0.5], physicsClientId=c)
     ground = p.createMultiBody(

@@ -59,10 +59,11 @@ def test_default_world_builds_once_and_reset_creates_no_bodies(client) -> None:
     assert p.getNumBodies(physicsClientId=client) == n
     cats = {o["category"] for o in w.objects()}
     assert cats == set(CATEGORIES)
-    # all static geometry is one multibody; boxes, pallets and the forklift are bodies of their own
+    # every object is a body of its own (static ones too: rigid bodies cost the solver nothing)
     statics = [o for o in w.objects() if o["class"] == "static"]
-    assert len(w.static_body_ids()) == 1 and len(statics) > 40
-    assert n == 1 + sum(o["class"] != "static" for o in w.objects())
+    assert len(w.static_body_ids()) == len(statics) > 40
+    assert n == len(w.objects())
+    assert all(w.body_of(o["id"])[1] == -1 for o in w.objects())
 
 
 def test_classes_by_category(small) -> None:
@@ -254,7 +255,7 @@ def test_footprints(small) -> None:
 
 
 def test_robot_falls_on_floor_not_through(small, client) -> None:
-    """The static multibody collides: a dynamic body dropped at the spawn comes to rest on the floor."""
+    """The static floor collides: a dynamic body dropped at the spawn comes to rest on the floor."""
     x, y, _ = small.scenario.spawn
     ball = p.createMultiBody(
         1.0,
@@ -414,7 +415,36 @@ def test_people_are_dynamic_bodies_of_their_own(client) -> None:
     assert people[0]["id"] in set(w.mask_to_ids(seg).ravel().tolist())
 
 
-def test_more_static_objects_than_one_multibody_holds(tmp_path) -> None:
+def test_merged_statics_render_the_same_frames_and_masks() -> None:
+    """``merge_static=True`` (static objects as multibody links) is only another body layout."""
+    views = [((0.0, -3.5, 1.2), (0.0, 0.0, 0.8)), ((-4.0, 2.0, 2.5), (2.0, -1.0, 0.5))]
+    out = []
+    for merge in (False, True):
+        c = p.connect(p.DIRECT)
+        try:
+            w = World(c, load_scenario("small"), merge_static=merge)
+            w.build()
+            w.reset(np.random.default_rng(3))
+            frames = []
+            for eye, target in views:
+                view = p.computeViewMatrix(eye, target, [0, 0, 1])
+                proj = p.computeProjectionMatrixFOV(60.0, 4 / 3, 0.05, 30.0)
+                _, _, rgb, depth, seg = p.getCameraImage(
+                    80, 60, view, proj, renderer=p.ER_TINY_RENDERER, flags=SEG_FLAGS, physicsClientId=c
+                )
+                seg = np.reshape(np.asarray(seg, dtype=np.int32), (60, 80))
+                frames.append((np.asarray(rgb, np.uint8), np.asarray(depth, np.float32), w.mask_to_ids(seg)))
+            out.append((frames, _table(w)))
+        finally:
+            p.disconnect(c)
+    (a, table_a), (b, table_b) = out
+    assert table_a == table_b
+    for (rgb_a, depth_a, ids_a), (rgb_b, depth_b, ids_b) in zip(a, b, strict=True):
+        assert np.array_equal(rgb_a, rgb_b) and np.array_equal(depth_a, depth_b)
+        assert np.array_equal(ids_a, ids_b) and len(np.unique(ids_a)) > 5
+
+
+def test_merged_statics_spread_over_multibodies_of_127_links(tmp_path) -> None:
     # 4 rows x 40 racks = 160 static racks (+ floor, walls, ...): beyond PyBullet's 127 links per body.
     text = (ASSETS / "scenarios" / "small.yaml").read_text()
     text = text.replace("size: [12.0, 8.0]", "size: [120.0, 30.0]")
@@ -426,7 +456,7 @@ def test_more_static_objects_than_one_multibody_holds(tmp_path) -> None:
     path.write_text(text)
     c = p.connect(p.DIRECT)
     try:
-        world = World(c, load_scenario(path))
+        world = World(c, load_scenario(path), merge_static=True)
         world.build()
         statics = [o for o in world.objects() if o["class"] == "static"]
         assert len(statics) > 127 and len(world.static_body_ids()) == 2

@@ -1,12 +1,14 @@
 """PyBullet world of a scenario: bodies are created once by :meth:`World.build`, moved on every reset.
 
-All static objects (floor, walls, racks, pillars, extinguishers, bins, floor lines) are links of ONE
-fixed multibody with an empty base, so the segmentation mask must be rendered with
-``ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX`` (pixel = ``body + ((link + 1) << 24)``) to tell them
-apart. Boxes, pallets and the forklift are separate mass-0 bodies so they can be moved or hidden; an
-absent one is parked at its own spot far under the floor (never rendered, never touched). Every
-object is one textured mesh (flat colours through a palette texture), written once as OBJ + MTL so
-TinyRenderer and the EGL renderer both load it.
+Every object is a mass-0 body of its own: boxes, pallets and the forklift so they can be moved or
+hidden (an absent one is parked at its own spot far under the floor, never rendered, never touched),
+and the static ones (floor, walls, racks, pillars, extinguishers, bins, floor lines) because rigid
+bodies cost the solver nothing per substep. The alternative, ``merge_static=True``, makes the static
+objects links of fixed multibodies, which renders no faster (one draw call per link either way) and
+doubles the physics substep (the articulated-body pass runs over every link). Masks are rendered
+with ``ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX`` (pixel = ``body + ((link + 1) << 24)``) so both
+layouts map to object ids. Every object is one textured mesh (flat colours through a palette
+texture), written once as OBJ + MTL so TinyRenderer and the EGL renderer both load it.
 """
 
 from __future__ import annotations
@@ -94,10 +96,10 @@ def _atomic_write(path: Path, data: bytes) -> None:
 class World:
     """The warehouse of one scenario inside one PyBullet client."""
 
-    def __init__(self, client: int, scenario: Scenario, *, merge_static: bool = True) -> None:
+    def __init__(self, client: int, scenario: Scenario, *, merge_static: bool = False) -> None:
         self.client = int(client)
         self.scenario = scenario
-        self.merge_static = bool(merge_static)  # False: one body per static object (for benchmarks)
+        self.merge_static = bool(merge_static)  # True: static objects as links of fixed multibodies
         self.spec = world_spec(scenario)
         self._objects = self.spec.objects
         self._layout: Layout = nominal_layout(self.spec)
@@ -138,6 +140,11 @@ class World:
             p.setCollisionFilterGroupMask(
                 body, link, WORLD_COLLISION_GROUP, WORLD_COLLISION_MASK, physicsClientId=self.client
             )
+        # Bullet never deactivates a mass-0 body, so it would refresh every one's bounding box in the
+        # broadphase on every substep (two thirds of the substep here). Asleep, they still collide with
+        # the (awake) robot and rays, and a pose reset updates the moved body's box at once.
+        for body in {b for b, _ in self._where}:
+            p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_SLEEP, physicsClientId=self.client)
         self._built = True
         self._build_lut()
         self._apply(self._layout)
@@ -586,7 +593,7 @@ class World:
         return self._where[oid]
 
     def static_body_ids(self) -> list[int]:
-        """Bodies that never move (the merged static multibody, unless ``merge_static`` is False)."""
+        """Bodies that never move: one per static object (with ``merge_static``, the fixed multibodies)."""
         self._require_built()
         return list(self._static_bodies)
 
