@@ -141,6 +141,19 @@ def test_view_matrix_rejects_non_rigid_pose():
         view_matrix(T)
     with pytest.raises(ValueError, match="T_world_optical"):
         view_matrix(np.eye(3))
+    bad = {"nan": (0, 3, np.nan), "inf": (1, 3, np.inf), "skew": (0, 1, 0.01), "last row": (3, 0, 0.1)}
+    for name, (i, j, value) in bad.items():
+        T = np.eye(4)
+        T[i, j] = value
+        with pytest.raises(ValueError, match="T_world_optical"):
+            view_matrix(T)
+            pytest.fail(f"a pose with {name} passed")
+    with pytest.raises(ValueError, match="orthonormal"):
+        view_matrix(np.diag([1.0, 1.0, -1.0, 1.0]))  # a reflection
+    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, (1.0, -2.0, 0.5)
+    assert np.all(np.isfinite(view_matrix(T)))
 
 
 def test_link_to_optical_axes():

@@ -263,6 +263,13 @@ def test_segmentation_recovers_body_and_link_and_lighting_is_per_render():
         np.testing.assert_array_equal(seg1, seg2)
         rgb3, d3, seg3 = cam.render(POSE)
         np.testing.assert_array_equal(rgb1, rgb3)  # lighting is per call, nothing sticks
+        light = {"lightDirection": [1, -2, 0.5], "lightAmbientCoeff": 0.2}
+        np.testing.assert_array_equal(cam.render(POSE, light=light)[0], rgb2)
+        np.testing.assert_array_equal(cam.render(POSE, light=light)[0], rgb2)  # the converted light, reused
+        light["lightDirection"][0] = -3.0  # changed in place: not the light converted before
+        assert not np.array_equal(cam.render(POSE, light=light)[0], rgb2)
+        light["lightDirection"] = np.array([1.0, -2.0, 0.5])  # array values compare element-wise: converted again
+        np.testing.assert_array_equal(cam.render(POSE, light=light)[0], rgb2)
         with pytest.raises(ValueError, match="lightColour"):
             cam.render(POSE, light={"lightColour": (1, 1, 1)})
         with pytest.raises(ValueError, match="lightDirection"):

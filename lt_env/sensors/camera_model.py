@@ -126,16 +126,14 @@ def _check_pose(T: np.ndarray, name: str) -> np.ndarray:
     arr = np.asarray(T, dtype=np.float64)
     if arr.shape != (4, 4):
         raise ValueError(f"{name}: expected a finite 4x4 homogeneous transform, got shape {arr.shape}")
-    # This runs every frame: plain float arithmetic on 16 numbers beats a dozen tiny numpy calls.
-    (r0, r1, r2, last) = arr.tolist()
-    if not all(math.isfinite(v) for v in (*r0, *r1, *r2, *last)):
+    # This runs every frame: unrolled float arithmetic on 16 numbers beats a dozen tiny numpy calls.
+    (a, b, c, x), (d, e, f, y), (g, h, k, z), last = arr.tolist()
+    if not math.isfinite(a + b + c + d + e + f + g + h + k + x + y + z + sum(last)):
         raise ValueError(f"{name}: expected a finite 4x4 homogeneous transform, got non-finite entries")
-    rows = (r0[:3], r1[:3], r2[:3])
-    gram = max(abs(sum(a * b for a, b in zip(u, v, strict=True)) - (i == j))
-               for i, u in enumerate(rows) for j, v in enumerate(rows))
-    (a, b, c), (d, e, f), (g, h, k) = rows
+    gram = max(abs(a * a + b * b + c * c - 1.0), abs(d * d + e * e + f * f - 1.0), abs(g * g + h * h + k * k - 1.0),
+               abs(a * d + b * e + c * f), abs(a * g + b * h + c * k), abs(d * g + e * h + f * k))
     det = a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g)
-    if gram > 1e-6 or det <= 0 or last != [0.0, 0.0, 0.0, 1.0]:
+    if not gram <= 1e-6 or det <= 0 or last != [0.0, 0.0, 0.0, 1.0]:
         raise ValueError(f"{name}: rotation part is not orthonormal or last row is not [0,0,0,1]")
     return arr
 

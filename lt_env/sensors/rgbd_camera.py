@@ -8,6 +8,7 @@ corrupter (:class:`~lt_env.sensors.depth_noise.D435DepthNoise`) applied to the c
 
 from __future__ import annotations
 
+import copy
 import math
 from contextlib import nullcontext
 from typing import Any
@@ -136,6 +137,7 @@ class RGBDCamera:
         self.culler: FrustumCuller | None = None
         self._zmin = float(config.min_depth)
         self._zmax = float(config.max_depth)
+        self._light: tuple[dict, dict] | None = None  # (a copy of the last light, its getCameraImage kwargs)
 
     def render(
         self, T_world_optical: np.ndarray, light: dict | None = None, segmentation: bool = True
@@ -145,7 +147,7 @@ class RGBDCamera:
         ``segmentation=False`` skips the seg pass (EGL draws the scene a second time for it; rgb and
         depth are the same either way) and returns None for seg.
         """
-        kwargs = _light_kwargs(light)
+        kwargs = self._light_args(light)
         view = view_matrix(T_world_optical)
         if self.culler is not None:
             self.culler.cull(T_world_optical, self.K, self.width, self.height, self.near, self.far)
@@ -168,6 +170,18 @@ class RGBDCamera:
         depth = np.empty((h, w), np.float32)
         linearize_depth_into(zb, self._a, self._b, self.far, self._zmin, self._zmax, depth)
         return rgb, depth, seg
+
+    def _light_args(self, light: dict | None) -> dict[str, Any]:
+        """:func:`_light_kwargs`, reused while the light stays equal (every frame of a session)."""
+        if light and self._light is not None:
+            try:
+                if light == self._light[0]:
+                    return self._light[1]
+            except ValueError:  # array values: compare by converting again
+                pass
+        kwargs = _light_kwargs(light)
+        self._light = (copy.deepcopy(light), kwargs) if light else None
+        return kwargs
 
     def observe(
         self,
