@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from perception.matching import DEFAULT_THRESHOLD, VFHIndex, chi_square
 from perception.pointcloud import PointCloud, from_rgbd
-from perception.segment_normals import segment_normals
+from perception.segment_normals import search_cell, segment_normals
 from perception.vfh import N_BINS, compute_vfh_batch
 
 __all__ = [
@@ -213,7 +213,7 @@ def describe_segments(cloud: PointCloud, labels: np.ndarray, config: PipelineCon
     cen = np.stack([np.bincount(idx, cloud.points[on, i], ids.size) for i in range(3)], axis=1)
     cen /= sizes[:, None]
     pts, seg = _segment_voxels(cloud.points, np.where(on, dense[np.maximum(lab, 0)], -1), cfg.descriptor_leaf)
-    nrm = segment_normals(pts, seg, cfg.normal_k, 1.5 * cfg.descriptor_leaf)  # search cell: fastest measured
+    nrm = segment_normals(pts, seg, cfg.normal_k, search_cell(cfg.descriptor_leaf, cfg.normal_k))
     desc, got = compute_vfh_batch(pts, nrm, seg, np.zeros(3), size_component=bool(cfg.size_component))
     out = np.zeros((ids.size, N_BINS), np.float32)
     out[got] = desc

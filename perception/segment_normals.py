@@ -1,20 +1,23 @@
 """PCA normals per segment of a cloud from the exact k nearest points of the same segment (compiled).
 
-One grid search serves every segment: rows of cells sorted by their least distance, a shrinking
-radius, brute force beyond the table's reach; ties go to the lower index, so the neighbours are those
-of a brute-force search. Each normal is the smallest eigenvector of the neighbours' covariance (PCL's
+One grid search serves every segment: rows of cells sorted by their least distance, the candidates
+within a radius collected and ranked (branch-free) whenever they pile up, the radius shrinking to the
+k-th best so far, brute force beyond the table's reach; ties go to the lower index, so the neighbours
+are those of a brute-force search. Each normal is the smallest eigenvector of the neighbours' covariance (PCL's
 closed-form ``eigen33``, as its ``NormalEstimation`` uses; cyclic Jacobi where that degenerates),
 turned towards the origin (the camera), as the VFH of :mod:`perception.vfh` expects.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
 from perception.segmentation.voxel_grid import eigen33
 
-__all__ = ["segment_normals"]
+__all__ = ["search_cell", "segment_normals"]
 
 
 _RING = 8  # grid cells: the search table's reach (rows of cells within it, nearest first); beyond, brute force
@@ -50,6 +53,19 @@ def _insert(bd, bi, cnt, kk, d, j):  # pragma: no cover - compiled
     bd[pos] = d
     bi[pos] = j
     return cnt
+
+
+@njit(inline="always")
+def _rank_select(cd, cj, m, kk, bd, bi):  # pragma: no cover - compiled
+    """The kk least (d, j) of the m candidates into ``bd``/``bi``, ascending: each one's rank, branch-free."""
+    for a in range(m):
+        da, ja = cd[a], cj[a]
+        r = 0
+        for b in range(m):
+            r += (cd[b] < da) | ((cd[b] == da) & (cj[b] < ja))
+        if r < kk:
+            bd[r] = da
+            bi[r] = ja
 
 
 @njit(cache=True, nogil=True)
@@ -136,15 +152,58 @@ def _grid(q, cell_size, max_cells):  # pragma: no cover - compiled
     return ax, lo, h, dims, ci, head, slot
 
 
+@njit(inline="always")
+def _brute(q, n, x, y, z, kk, bd, bi):  # pragma: no cover - compiled
+    """The kk least (d, j) over all n points of the segment into bd/bi (the fallback)."""
+    cnt = 0
+    for u in range(n):
+        dx, dy, dz = q[u, 0] - x, q[u, 1] - y, q[u, 2] - z
+        cnt = _insert(bd, bi, cnt, kk, dx * dx + dy * dy + dz * dz, u)
+
+
+@njit(inline="always")
+def _pca_normal(q, bi, kk, x, y, z, A, V, nrm):  # pragma: no cover - compiled
+    """Smallest-eigenvalue unit eigenvector of the covariance of the points q[bi[:kk]] (about (x, y, z),
+    summed in that order), turned towards the origin, into nrm."""
+    m0 = m1 = m2 = 0.0
+    s00 = s01 = s02 = s11 = s12 = s22 = 0.0
+    for r in range(kk):
+        u = bi[r]
+        dx, dy, dz = q[u, 0] - x, q[u, 1] - y, q[u, 2] - z
+        m0 += dx
+        m1 += dy
+        m2 += dz
+        s00 += dx * dx
+        s01 += dx * dy
+        s02 += dx * dz
+        s11 += dy * dy
+        s12 += dy * dz
+        s22 += dz * dz
+    m0, m1, m2 = m0 / kk, m1 / kk, m2 / kk
+    A[0, 0] = s00 / kk - m0 * m0
+    A[0, 1] = A[1, 0] = s01 / kk - m0 * m1
+    A[0, 2] = A[2, 0] = s02 / kk - m0 * m2
+    A[1, 1] = s11 / kk - m1 * m1
+    A[1, 2] = A[2, 1] = s12 / kk - m1 * m2
+    A[2, 2] = s22 / kk - m2 * m2
+    _, nrm[0], nrm[1], nrm[2] = eigen33(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
+    if not (np.isfinite(nrm[0]) and np.isfinite(nrm[1]) and np.isfinite(nrm[2])):
+        _smallest_eigvec(A, V, nrm)  # a degenerate covariance (e.g. collinear points)
+    if nrm[0] * x + nrm[1] * y + nrm[2] * z > 0.0:  # turned to the origin
+        for a in range(3):
+            nrm[a] = -nrm[a]
+
+
 @njit(cache=True, nogil=True)
 def _knn_normals(points, order, starts, counts, k, cell_size, rows, row_lb, ring, max_cells, normals,
                  neighbours):  # pragma: no cover - compiled
     """Exact k-nearest-neighbour PCA normals per segment (its points: ``order[starts[s]:starts[s] + counts[s]]``).
 
     The k nearest are the least (squared distance, index) pairs among the segment's points, found in a dense
-    grid: runs of cells, nearest rows first, within a radius that shrinks to the k-th best (starting from
-    the previous point's); the same set as a brute-force search. ``neighbours`` (n, k), if not empty,
-    receives them (global indices, nearest first; -1 padding for segments under k points).
+    grid: runs of cells, nearest rows first, within a radius (from the previous point's k-th distance) that
+    shrinks to the k-th best of the candidates kept so far whenever they pile up; the same set as a
+    brute-force search. ``neighbours`` (n, k), if not empty, receives them (global indices, nearest first;
+    -1 padding for segments under k points).
     """
     bd = np.empty(k)
     bi = np.empty(k, np.int64)
@@ -165,9 +224,12 @@ def _knn_normals(points, order, starts, counts, k, cell_size, rows, row_lb, ring
         for t in range(n):
             for a in range(3):
                 qs[t, a] = q[slot[t], a]
+        cd, cj = np.empty(n + 1), np.empty(n + 1, np.int64)  # candidates (one slot past the last kept)
+        full = kk + max(kk // 2, 8)  # candidates kept before they are cut back to the kk best
         inv_h = 1.0 / h
         h2 = h * h
-        reach2 = ring * ring * h2
+        reach2 = (ring - 1.0) ** 2 * h2  # every row within it (and the slack) is in the table
+        slack = 1e-6 * h2  # the search covers a little more than lim: a point rounded into the next cell
         guess2 = 4.0 * h2
         for t in range(n):
             i = slot[t]
@@ -176,10 +238,10 @@ def _knn_normals(points, order, starts, counts, k, cell_size, rows, row_lb, ring
             c1, c2 = ci[i, 1], ci[i, 2]
             r2 = guess2
             while True:
-                cnt = 0
+                m = 0
+                lim = r2
                 for j in range(rows.shape[0]):
-                    lim = min(r2, bd[kk - 1]) if cnt == kk else r2
-                    if row_lb[j] * h2 > lim:
+                    if row_lb[j] * h2 > lim + slack:
                         break
                     n1, n2 = c1 + rows[j, 0], c2 + rows[j, 1]
                     if n1 < 0 or n2 < 0 or n1 >= dims[1] or n2 >= dims[2]:
@@ -189,60 +251,47 @@ def _knn_normals(points, order, starts, counts, k, cell_size, rows, row_lb, ring
                         continue  # empty row
                     e1 = n1 * h - g1 if n1 > c1 else (g1 - (n1 + 1) * h if n1 < c1 else 0.0)
                     e2 = n2 * h - g2 if n2 > c2 else (g2 - (n2 + 1) * h if n2 < c2 else 0.0)
-                    rem = lim - max(e1, 0.0) ** 2 - max(e2, 0.0) ** 2
+                    rem = lim + slack - max(e1, 0.0) ** 2 - max(e2, 0.0) ** 2
                     if rem < 0.0:
                         continue
                     w = np.sqrt(rem)
-                    x0 = max(int(np.floor((g0 - w) * inv_h)), 0)
-                    x1 = min(int(np.floor((g0 + w) * inv_h)), dims[0] - 1)
+                    x0 = max(int(np.floor((g0 - w) * inv_h - 1e-6)), 0)
+                    x1 = min(int(np.floor((g0 + w) * inv_h + 1e-6)), dims[0] - 1)
                     for u in range(head[base + x0], head[base + x1 + 1]):
                         dx, dy, dz = qs[u, 0] - x, qs[u, 1] - y, qs[u, 2] - z
                         d = dx * dx + dy * dy + dz * dz
-                        if cnt < kk or d <= bd[kk - 1]:
-                            cnt = _insert(bd, bi, cnt, kk, d, slot[u])
-                if cnt == kk and bd[kk - 1] <= r2:  # every point within sqrt(r2) was seen: exact
+                        cd[m] = d
+                        cj[m] = slot[u]
+                        m += d <= lim
+                    if m >= full:  # cut back to the kk best: the k-th of them bounds the rest
+                        _rank_select(cd, cj, m, kk, bd, bi)
+                        for r in range(kk):
+                            cd[r] = bd[r]
+                            cj[r] = bi[r]
+                        m = kk
+                        lim = bd[kk - 1]
+                if m >= kk:  # every point within sqrt(r2) was seen: exact
+                    _rank_select(cd, cj, m, kk, bd, bi)
                     break
                 if r2 >= reach2:  # beyond the table's reach: brute force over the segment
-                    cnt = 0
-                    for u in range(n):
-                        dx, dy, dz = q[u, 0] - x, q[u, 1] - y, q[u, 2] - z
-                        cnt = _insert(bd, bi, cnt, kk, dx * dx + dy * dy + dz * dz, u)
+                    _brute(q, n, x, y, z, kk, bd, bi)
                     break
-                r2 = min(4.0 * r2, reach2)
-            guess2 = min(max(1.5 * bd[kk - 1], 0.25 * h2), reach2)
+                r2 = min(2.0 * r2, reach2)
+            guess2 = min(max(1.3 * bd[kk - 1], 0.25 * h2), reach2)
             g = idx[i]
             if keep:
                 for r in range(kk):
                     neighbours[g, r] = idx[bi[r]]
-            if kk < 3:
-                continue  # normal stays 0
-            m0 = m1 = m2 = 0.0
-            s00 = s01 = s02 = s11 = s12 = s22 = 0.0
-            for r in range(kk):
-                u = bi[r]
-                dx, dy, dz = q[u, 0] - x, q[u, 1] - y, q[u, 2] - z
-                m0 += dx
-                m1 += dy
-                m2 += dz
-                s00 += dx * dx
-                s01 += dx * dy
-                s02 += dx * dz
-                s11 += dy * dy
-                s12 += dy * dz
-                s22 += dz * dz
-            m0, m1, m2 = m0 / kk, m1 / kk, m2 / kk
-            A[0, 0] = s00 / kk - m0 * m0
-            A[0, 1] = A[1, 0] = s01 / kk - m0 * m1
-            A[0, 2] = A[2, 0] = s02 / kk - m0 * m2
-            A[1, 1] = s11 / kk - m1 * m1
-            A[1, 2] = A[2, 1] = s12 / kk - m1 * m2
-            A[2, 2] = s22 / kk - m2 * m2
-            _, nrm[0], nrm[1], nrm[2] = eigen33(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
-            if not (np.isfinite(nrm[0]) and np.isfinite(nrm[1]) and np.isfinite(nrm[2])):
-                _smallest_eigvec(A, V, nrm)  # a degenerate covariance (e.g. collinear points)
-            sgn = -1.0 if nrm[0] * x + nrm[1] * y + nrm[2] * z > 0.0 else 1.0  # turned to the origin
-            for a in range(3):
-                normals[g, a] = sgn * nrm[a]
+            if kk >= 3:  # else the normal stays 0
+                _pca_normal(q, bi, kk, x, y, z, A, V, nrm)
+                for a in range(3):
+                    normals[g, a] = nrm[a]
+
+
+def search_cell(leaf: float, k: int) -> float:
+    """Grid cell (m) for ``k`` neighbours of points on a ``leaf`` grid: about the radius that holds them on a
+    surface, leaf * sqrt(k / pi), with some room (measured fastest; the result does not depend on it)."""
+    return float(leaf) * max(1.5, 1.2 * math.sqrt(k / math.pi))
 
 
 def segment_normals(points: np.ndarray, labels: np.ndarray, k: int, cell_size: float = 0.0,
@@ -251,7 +300,8 @@ def segment_normals(points: np.ndarray, labels: np.ndarray, k: int, cell_size: f
 
     The neighbours are exact: the k least (distance, index) pairs, as a brute-force search with ties broken
     by the lower index. ``cell_size`` (m, e.g. the voxel leaf) only sets the search grid (0 = from the
-    density); ``neighbours``, an (N, k) int64 array, receives them if given (-1 where a segment is smaller).
+    density); non-finite points must carry a negative label. ``neighbours``, an (N, k) int64 array,
+    receives them if given (-1 where a segment is smaller).
     """
     pts = np.ascontiguousarray(points, dtype=np.float64)
     lab = np.asarray(labels, np.int64)
@@ -262,6 +312,8 @@ def segment_normals(points: np.ndarray, labels: np.ndarray, k: int, cell_size: f
     keep = np.flatnonzero(lab >= 0)
     if keep.size == 0:
         return normals
+    if not np.isfinite(pts[keep]).all():
+        raise ValueError("segment_normals: points of segments (labels >= 0) must be finite")
     order = keep[np.argsort(lab[keep], kind="stable")]
     _, starts, counts = np.unique(lab[order], return_index=True, return_counts=True)
     _knn_normals(pts, order.astype(np.int64), starts.astype(np.int64), counts.astype(np.int64), int(k),
