@@ -1,12 +1,13 @@
 """voxelize's adjacency against a brute-force 27-neighbourhood, on the dense column table and on both
-hash-table fallbacks (a wide x-y extent, far-apart voxels in the columns)."""
+hash-table fallbacks (a wide x-y extent, far-apart voxels in the columns); voxel normals against PCA of
+the explicit index lists."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from perception.segmentation.voxel_grid import _morton, voxelize
+from perception.segmentation.voxel_grid import _morton, compute_voxel_normals, voxelize
 
 _FWD = [(0, 0, 1)] + [(dx, dy, dz) for dx, dy in ((0, 1), (1, -1), (1, 0), (1, 1)) for dz in (-1, 0, 1)]
 
@@ -48,3 +49,23 @@ def test_neighbour_lists_match_brute_force(name: str) -> None:
     np.testing.assert_array_equal(np.bincount(g.point_voxel, minlength=len(g.keys)), g.counts)
     for r in (0, len(g.keys) // 2, len(g.keys) - 1):
         np.testing.assert_allclose(g.xyz[r], pts[g.point_voxel == r].astype(np.float32).mean(0), rtol=1e-6)
+
+
+def test_normals_match_pca_of_index_lists() -> None:
+    """Normals = smallest-eigenvalue eigenvector of [v] + for each neighbour n: [n] + neighbours(n),
+    facing the viewpoint; NaN only for an isolated voxel (a single repeated point)."""
+    rng = np.random.default_rng(4)
+    pts = np.concatenate([rng.normal(size=(3000, 3)) * [0.05, 0.05, 0.01] + [0, 0, 1], [[1.0, 1.0, 1.0]]])
+    g = voxelize(pts, np.zeros((len(pts), 3), np.uint8), 0.01)
+    vp = np.array([0.1, -0.2, 0.0])
+    normals = compute_voxel_normals(g, vp)
+    lists = [g.nbr_idx[g.nbr_ptr[r]:g.nbr_ptr[r + 1]] for r in range(len(g.xyz))]
+    for r in range(len(g.xyz)):
+        ids = np.concatenate([[r]] + [np.concatenate([[n], lists[n]]) for n in lists[r]])
+        w, e = np.linalg.eigh(np.cov(g.xyz[ids].T, bias=True))
+        if len(lists[r]) == 1:
+            assert np.isnan(normals[r]).all()
+            continue
+        ref = e[:, 0] if np.dot(vp - g.xyz[r], e[:, 0]) >= 0 else -e[:, 0]
+        if w[1] - w[0] > 1e-3 * w[2]:  # a well-defined smallest direction
+            np.testing.assert_allclose(normals[r], ref, atol=1e-4)

@@ -399,8 +399,8 @@ def voxelize(
 
 
 @nb.njit(cache=True, inline="always")
-def eigen33(a00, a01, a02, a11, a12, a22):
-    """PCL eigen33 on a symmetric 3x3: (smallest eigenvalue, eigenvector via row cross products)."""
+def _eigen33_cubic(a00, a01, a02, a11, a12, a22):
+    """eigen33, part 1: the scaled matrix and the terms of its characteristic cubic's roots."""
     scale = max(abs(a00), abs(a01), abs(a02), abs(a11), abs(a12), abs(a22))
     if scale <= 1.1754943508222875e-38:
         scale = 1.0
@@ -409,25 +409,32 @@ def eigen33(a00, a01, a02, a11, a12, a22):
     c0 = (s00 * s11 * s22 + 2.0 * s01 * s02 * s12 - s00 * s12 * s12 - s11 * s02 * s02 - s22 * s01 * s01)
     c1 = s00 * s11 - s01 * s01 + s00 * s22 - s02 * s02 + s11 * s22 - s12 * s12
     c2 = s00 + s11 + s22
-    r0 = 0.0
-    use_quadratic = abs(c0) < 1.1920928955078125e-07
-    if not use_quadratic:
-        c2_3 = c2 / 3.0
-        a_3 = min((c1 - c2 * c2_3) / 3.0, 0.0)
-        half_b = 0.5 * (c0 + c2_3 * (2.0 * c2_3 * c2_3 - c1))
-        q = min(half_b * half_b + a_3 * a_3 * a_3, 0.0)
-        rho = np.sqrt(-a_3)
-        theta = np.arctan2(np.sqrt(-q), half_b) / 3.0
-        ct = np.cos(theta)
-        st = np.sin(theta)
-        ra = c2_3 + 2.0 * rho * ct
-        rb = c2_3 - rho * (ct + np.sqrt(3.0) * st)
-        rc = c2_3 - rho * (ct - np.sqrt(3.0) * st)
-        r0 = min(ra, rb, rc)
-        if r0 <= 0:
-            use_quadratic = True
-    if use_quadratic:
-        r0 = 0.0  # computeRoots2: one root is zero and it is the smallest
+    c2_3 = c2 / 3.0
+    a_3 = min((c1 - c2 * c2_3) / 3.0, 0.0)
+    half_b = 0.5 * (c0 + c2_3 * (2.0 * c2_3 * c2_3 - c1))
+    q = min(half_b * half_b + a_3 * a_3 * a_3, 0.0)
+    quadratic = abs(c0) < 1.1920928955078125e-07
+    return scale, s00, s01, s02, s11, s12, s22, c2_3, np.sqrt(-a_3), np.sqrt(-q), half_b, quadratic
+
+
+@nb.njit(cache=True, inline="always")
+def _eigen33_root(c2_3, rho, sqrt_q, half_b, quadratic):
+    """eigen33, part 2: the smallest root of the scaled matrix (PCL computeRoots / computeRoots2)."""
+    if quadratic:
+        return 0.0  # computeRoots2: one root is zero and it is the smallest
+    theta = np.arctan2(sqrt_q, half_b) / 3.0
+    ct = np.cos(theta)
+    st = np.sin(theta)
+    ra = c2_3 + 2.0 * rho * ct
+    rb = c2_3 - rho * (ct + np.sqrt(3.0) * st)
+    rc = c2_3 - rho * (ct - np.sqrt(3.0) * st)
+    r0 = min(ra, rb, rc)
+    return 0.0 if r0 <= 0 else r0
+
+
+@nb.njit(cache=True, inline="always")
+def _eigen33_vector(r0, s00, s01, s02, s11, s12, s22):
+    """eigen33, part 3: the unit eigenvector of root r0, the longest row cross product (NaN if all zero)."""
     s00 -= r0
     s11 -= r0
     s22 -= r0
@@ -445,8 +452,18 @@ def eigen33(a00, a01, a02, a11, a12, a22):
     else:
         best, nx, ny, nz = lc, cx, cy, cz
     if best > 0.0:
-        return r0 * scale, nx / best, ny / best, nz / best
-    return r0 * scale, np.nan, np.nan, np.nan
+        return nx / best, ny / best, nz / best
+    return np.nan, np.nan, np.nan
+
+
+@nb.njit(cache=True, inline="always")
+def eigen33(a00, a01, a02, a11, a12, a22):
+    """PCL eigen33 on a symmetric 3x3: (smallest eigenvalue, eigenvector via row cross products)."""
+    scale, s00, s01, s02, s11, s12, s22, c2_3, rho, sqrt_q, half_b, quadratic = _eigen33_cubic(
+        a00, a01, a02, a11, a12, a22)
+    r0 = _eigen33_root(c2_3, rho, sqrt_q, half_b, quadratic)
+    nx, ny, nz = _eigen33_vector(r0, s00, s01, s02, s11, s12, s22)
+    return r0 * scale, nx, ny, nz
 
 
 @nb.njit(cache=True)
@@ -457,26 +474,35 @@ def _smallest_eigvec(m: np.ndarray, out: np.ndarray) -> float:
 
 
 @nb.njit(cache=True, inline="always")
-def _normal_from_moments(n, m, cx, cy, cz, vx, vy, vz):
-    """Normal (flipped towards v) and curvature of points with count n and moments
-    m = (sx, sy, sz, sxx, sxy, sxz, syy, syz, szz); c is the point the flip is judged at."""
-    if n < 3:
-        return np.nan, np.nan, np.nan, np.nan
-    mx, my, mz = m[0] / n, m[1] / n, m[2] / n
-    a00 = m[3] / n - mx * mx
-    a01 = m[4] / n - mx * my
-    a02 = m[5] / n - mx * mz
-    a11 = m[6] / n - my * my
-    a12 = m[7] / n - my * mz
-    a22 = m[8] / n - mz * mz
-    lam, nx, ny, nz = eigen33(a00, a01, a02, a11, a12, a22)
-    tr = a00 + a11 + a22
-    curv = abs(lam / tr) if tr != 0 else 0.0
+def _covariance(n, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz):
+    """Covariance (a00, a01, a02, a11, a12, a22) of points with count n, sums s and outer-product sums."""
+    mx, my, mz = sx / n, sy / n, sz / n
+    return (sxx / n - mx * mx, sxy / n - mx * my, sxz / n - mx * mz, syy / n - my * my, syz / n - my * mz,
+            szz / n - mz * mz)
+
+
+@nb.njit(cache=True, inline="always")
+def _flip_towards(nx, ny, nz, cx, cy, cz, vx, vy, vz):
+    """Normal n flipped to face v as seen from c, renormalised (PCL flipNormalTowardsViewpoint)."""
     if (vx - cx) * nx + (vy - cy) * ny + (vz - cz) * nz < 0:
         nx, ny, nz = -nx, -ny, -nz
     ln = np.sqrt(nx * nx + ny * ny + nz * nz)
     if ln > 0:
         nx, ny, nz = nx / ln, ny / ln, nz / ln
+    return nx, ny, nz
+
+
+@nb.njit(cache=True, inline="always")
+def _normal_from_moments(n, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz, cx, cy, cz, vx, vy, vz):
+    """Normal (flipped towards v) and curvature of points with count n, sums s and outer-product sums ss;
+    c is the point the flip is judged at."""
+    if n < 3:
+        return np.nan, np.nan, np.nan, np.nan
+    a00, a01, a02, a11, a12, a22 = _covariance(n, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz)
+    lam, nx, ny, nz = eigen33(a00, a01, a02, a11, a12, a22)
+    tr = a00 + a11 + a22
+    curv = abs(lam / tr) if tr != 0 else 0.0
+    nx, ny, nz = _flip_towards(nx, ny, nz, cx, cy, cz, vx, vy, vz)
     return nx, ny, nz, curv
 
 
@@ -484,74 +510,95 @@ def _normal_from_moments(n, m, cx, cy, cz, vx, vy, vz):
 def plane_normal(n: float, s1: np.ndarray, s2: np.ndarray, centroid: np.ndarray, viewpoint: np.ndarray,
                  out: np.ndarray) -> float:
     """Normal of points with count n, sum s1 and outer-product sum s2; returns the curvature."""
-    m = np.array([s1[0], s1[1], s1[2], s2[0, 0], s2[0, 1], s2[0, 2], s2[1, 1], s2[1, 2], s2[2, 2]])
-    out[0], out[1], out[2], curv = _normal_from_moments(n, m, centroid[0], centroid[1], centroid[2],
-                                                        viewpoint[0], viewpoint[1], viewpoint[2])
+    out[0], out[1], out[2], curv = _normal_from_moments(
+        n, s1[0], s1[1], s1[2], s2[0, 0], s2[0, 1], s2[0, 2], s2[1, 1], s2[1, 2], s2[2, 2],
+        centroid[0], centroid[1], centroid[2], viewpoint[0], viewpoint[1], viewpoint[2])
     return curv
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _normals_kernel(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, viewpoint: np.ndarray):
+def _neighbour_moments(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, nsum: np.ndarray) -> None:
+    """nsum = sums of the moments (x, y, z, xx, xy, xz, yy, yz, zz) about voxel 0 over each neighbour list,
+    in list order; a neighbour's moments are recomputed from xyz (cheaper than a stored (V, 9) array)."""
     nv = xyz.shape[0]
-    rx, ry, rz = (xyz[0, 0], xyz[0, 1], xyz[0, 2]) if nv > 0 else (0.0, 0.0, 0.0)
-    # moments of each voxel itself, then summed over its neighbour list
-    own = np.empty((nv, 10))
+    rx, ry, rz = xyz[0, 0], xyz[0, 1], xyz[0, 2]
     for v in range(nv):
-        x, y, z = xyz[v, 0] - rx, xyz[v, 1] - ry, xyz[v, 2] - rz
-        own[v, 0], own[v, 1], own[v, 2], own[v, 3] = 1.0, x, y, z
-        own[v, 4], own[v, 5], own[v, 6] = x * x, x * y, x * z
-        own[v, 7], own[v, 8], own[v, 9] = y * y, y * z, z * z
-    # sums in scalars (registers), in the same order as element-wise accumulation in memory
-    nsum = np.empty((nv, 10))
-    for v in range(nv):
-        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = 0.0
+        a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = 0.0
         for j in range(ptr[v], ptr[v + 1]):
             n = idx[j]
-            a0 += own[n, 0]
-            a1 += own[n, 1]
-            a2 += own[n, 2]
-            a3 += own[n, 3]
-            a4 += own[n, 4]
-            a5 += own[n, 5]
-            a6 += own[n, 6]
-            a7 += own[n, 7]
-            a8 += own[n, 8]
-            a9 += own[n, 9]
-        nsum[v, 0], nsum[v, 1], nsum[v, 2], nsum[v, 3], nsum[v, 4] = a0, a1, a2, a3, a4
-        nsum[v, 5], nsum[v, 6], nsum[v, 7], nsum[v, 8], nsum[v, 9] = a5, a6, a7, a8, a9
+            x, y, z = xyz[n, 0] - rx, xyz[n, 1] - ry, xyz[n, 2] - rz
+            a1 += x
+            a2 += y
+            a3 += z
+            a4 += x * x
+            a5 += x * y
+            a6 += x * z
+            a7 += y * y
+            a8 += y * z
+            a9 += z * z
+        nsum[v, 0], nsum[v, 1], nsum[v, 2], nsum[v, 3], nsum[v, 4] = a1, a2, a3, a4, a5
+        nsum[v, 5], nsum[v, 6], nsum[v, 7], nsum[v, 8] = a6, a7, a8, a9
+    return nsum
+
+
+_BLOCK = 64  # voxels per stage of the normals loop
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _normals_kernel(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, viewpoint: np.ndarray,
+                    nsum: np.ndarray) -> np.ndarray:
+    """Voxel normals from the second pass of neighbour sums (nsum: (V, 9) scratch), with eigen33 split into
+    stages that each run over a block of voxels, so that the core overlaps voxels' long dependency chains."""
+    nv = xyz.shape[0]
     normals = np.empty((nv, 3))
-    curv = np.empty(nv)
-    tot = np.empty(10)
+    if nv == 0:
+        return normals
+    _neighbour_moments(xyz, ptr, idx, nsum)
+    rx, ry, rz = xyz[0, 0], xyz[0, 1], xyz[0, 2]
     vx, vy, vz = viewpoint[0] - rx, viewpoint[1] - ry, viewpoint[2] - rz
-    for v in range(nv):
-        # indices = [v] + for each neighbour n: [n] + neighbours(n); the neighbours' own terms sum to
-        # nsum[v] (v is its own neighbour)
-        a0, a1, a2, a3, a4 = own[v, 0] + nsum[v, 0], own[v, 1] + nsum[v, 1], own[v, 2] + nsum[v, 2], \
-            own[v, 3] + nsum[v, 3], own[v, 4] + nsum[v, 4]
-        a5, a6, a7, a8, a9 = own[v, 5] + nsum[v, 5], own[v, 6] + nsum[v, 6], own[v, 7] + nsum[v, 7], \
-            own[v, 8] + nsum[v, 8], own[v, 9] + nsum[v, 9]
-        for j in range(ptr[v], ptr[v + 1]):
-            n = idx[j]
-            a0 += nsum[n, 0]
-            a1 += nsum[n, 1]
-            a2 += nsum[n, 2]
-            a3 += nsum[n, 3]
-            a4 += nsum[n, 4]
-            a5 += nsum[n, 5]
-            a6 += nsum[n, 6]
-            a7 += nsum[n, 7]
-            a8 += nsum[n, 8]
-            a9 += nsum[n, 9]
-        tot[0], tot[1], tot[2], tot[3], tot[4] = a0, a1, a2, a3, a4
-        tot[5], tot[6], tot[7], tot[8], tot[9] = a5, a6, a7, a8, a9
-        nx, ny, nz, c = _normal_from_moments(tot[0], tot[1:], own[v, 1], own[v, 2], own[v, 3], vx, vy, vz)
-        normals[v, 0], normals[v, 1], normals[v, 2] = nx, ny, nz
-        curv[v] = c
-    return normals, curv
+    w = np.empty((_BLOCK, 10))
+    quad = np.empty(_BLOCK, np.bool_)
+    root = np.empty(_BLOCK)
+    for b in range(0, nv, _BLOCK):
+        m = min(_BLOCK, nv - b)
+        for i in range(m):
+            # indices = [v] + for each neighbour n: [n] + neighbours(n); the neighbours' own terms sum to
+            # nsum[v] (v is its own neighbour); the count (>= 3, so always a normal or NaN from eigen33)
+            # is exact as an integer
+            v = b + i
+            x, y, z = xyz[v, 0] - rx, xyz[v, 1] - ry, xyz[v, 2] - rz
+            cnt = 1 + ptr[v + 1] - ptr[v]
+            a1, a2, a3 = x + nsum[v, 0], y + nsum[v, 1], z + nsum[v, 2]
+            a4, a5, a6 = x * x + nsum[v, 3], x * y + nsum[v, 4], x * z + nsum[v, 5]
+            a7, a8, a9 = y * y + nsum[v, 6], y * z + nsum[v, 7], z * z + nsum[v, 8]
+            for j in range(ptr[v], ptr[v + 1]):
+                n = idx[j]
+                cnt += ptr[n + 1] - ptr[n]
+                a1 += nsum[n, 0]
+                a2 += nsum[n, 1]
+                a3 += nsum[n, 2]
+                a4 += nsum[n, 3]
+                a5 += nsum[n, 4]
+                a6 += nsum[n, 5]
+                a7 += nsum[n, 6]
+                a8 += nsum[n, 7]
+                a9 += nsum[n, 8]
+            a00, a01, a02, a11, a12, a22 = _covariance(float(cnt), a1, a2, a3, a4, a5, a6, a7, a8, a9)
+            (_, w[i, 0], w[i, 1], w[i, 2], w[i, 3], w[i, 4], w[i, 5], w[i, 6], w[i, 7], w[i, 8], w[i, 9],
+             quad[i]) = _eigen33_cubic(a00, a01, a02, a11, a12, a22)
+        for i in range(m):
+            root[i] = _eigen33_root(w[i, 6], w[i, 7], w[i, 8], w[i, 9], quad[i])
+        for i in range(m):
+            v = b + i
+            nx, ny, nz = _eigen33_vector(root[i], w[i, 0], w[i, 1], w[i, 2], w[i, 3], w[i, 4], w[i, 5])
+            nx, ny, nz = _flip_towards(nx, ny, nz, xyz[v, 0] - rx, xyz[v, 1] - ry, xyz[v, 2] - rz, vx, vy, vz)
+            normals[v, 0], normals[v, 1], normals[v, 2] = nx, ny, nz
+    return normals
 
 
 def compute_voxel_normals(grid: VoxelGrid, viewpoint: np.ndarray | None = None) -> np.ndarray:
     """Voxel normals as PCL's ``computeVoxelData`` (neighbours and neighbours' neighbours)."""
     vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, np.float64)
-    normals, _ = _normals_kernel(grid.xyz, grid.nbr_ptr, grid.nbr_idx, vp)
-    return normals
+    # numpy (unlike numba) asks for transparent huge pages on large arrays: far fewer page faults
+    nsum = np.empty((len(grid.xyz), 9))
+    return _normals_kernel(grid.xyz, grid.nbr_ptr, grid.nbr_idx, vp, nsum)
