@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from perception.segmentation.voxel_grid import eigen33
+from perception.segmentation.voxel_grid import covariance, eigen33
 
 __all__ = ["search_cell", "segment_normals"]
 
@@ -179,13 +179,8 @@ def _pca_normal(q, bi, kk, x, y, z, A, V, nrm):  # pragma: no cover - compiled
         s11 += dy * dy
         s12 += dy * dz
         s22 += dz * dz
-    m0, m1, m2 = m0 / kk, m1 / kk, m2 / kk
-    A[0, 0] = s00 / kk - m0 * m0
-    A[0, 1] = A[1, 0] = s01 / kk - m0 * m1
-    A[0, 2] = A[2, 0] = s02 / kk - m0 * m2
-    A[1, 1] = s11 / kk - m1 * m1
-    A[1, 2] = A[2, 1] = s12 / kk - m1 * m2
-    A[2, 2] = s22 / kk - m2 * m2
+    A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2] = covariance(kk, m0, m1, m2, s00, s01, s02, s11, s12, s22)
+    A[1, 0], A[2, 0], A[2, 1] = A[0, 1], A[0, 2], A[1, 2]
     _, nrm[0], nrm[1], nrm[2] = eigen33(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
     if not (np.isfinite(nrm[0]) and np.isfinite(nrm[1]) and np.isfinite(nrm[2])):
         _smallest_eigvec(A, V, nrm)  # a degenerate covariance (e.g. collinear points)

@@ -18,11 +18,13 @@ def _brute(points, labels, k):
     return out
 
 
-def _check(points, labels, k, cell):
+def _check(points, labels, k, cell) -> int:
+    """Assert neighbours and normals against the definition; the number of well-defined normals compared."""
     nb = np.zeros((len(points), k), np.int64)
     normals = segment_normals(points, labels, k, cell, nb)
     np.testing.assert_array_equal(nb, _brute(points, labels, k))
     np.testing.assert_array_equal(normals, segment_normals(points, labels, k, cell))
+    compared = 0
     for i in range(len(points)):
         n = nb[i][nb[i] >= 0]
         if n.size < 3:
@@ -34,6 +36,8 @@ def _check(points, labels, k, cell):
         assert abs(np.linalg.norm(normals[i]) - 1.0) < 1e-9 and normals[i] @ points[i] <= 0.0
         if w[1] - w[0] > 1e-6 * max(w[2], 1e-30):  # a well-defined normal: LAPACK's, up to sign
             assert abs(abs(normals[i] @ v[:, 0]) - 1.0) < 1e-6
+            compared += 1
+    return compared
 
 
 def _clouds():
@@ -55,7 +59,8 @@ def _clouds():
 @pytest.mark.parametrize("k", [1, 3, 12, 20])
 def test_neighbours_and_normals_match_the_brute_force_definition(k, cell):
     pts, lab = _clouds()
-    _check(pts, lab, k, cell)
+    compared = _check(pts, lab, k, cell)
+    assert compared == 0 if k < 3 else compared > 1500  # k = 1: no normal (fewer than 3 neighbours)
 
 
 def test_empty_and_unlabelled_input():
@@ -71,4 +76,4 @@ def test_non_finite_points_of_a_segment_are_refused_and_ignored_when_unlabelled(
     with pytest.raises(ValueError, match="finite"):
         segment_normals(pts, lab, 8, 0.1)
     lab[5] = -1
-    _check(pts, lab, 8, 0.1)
+    assert _check(pts, lab, 8, 0.1) > 40

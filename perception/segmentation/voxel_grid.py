@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-__all__ = ["VoxelGrid", "compute_voxel_normals", "eigen33", "plane_normal", "voxelize"]
+__all__ = ["VoxelGrid", "compute_voxel_normals", "covariance", "eigen33", "plane_normal", "voxelize"]
 
 _FLT_EPS = float(np.finfo(np.float32).eps)
 
@@ -474,7 +474,7 @@ def _smallest_eigvec(m: np.ndarray, out: np.ndarray) -> float:
 
 
 @nb.njit(cache=True, inline="always")
-def _covariance(n, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz):
+def covariance(n, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz):
     """Covariance (a00, a01, a02, a11, a12, a22) of points with count n, sums s and outer-product sums."""
     mx, my, mz = sx / n, sy / n, sz / n
     return (sxx / n - mx * mx, sxy / n - mx * my, sxz / n - mx * mz, syy / n - my * my, syz / n - my * mz,
@@ -498,7 +498,7 @@ def _normal_from_moments(n, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz, cx, cy, cz
     c is the point the flip is judged at."""
     if n < 3:
         return np.nan, np.nan, np.nan, np.nan
-    a00, a01, a02, a11, a12, a22 = _covariance(n, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz)
+    a00, a01, a02, a11, a12, a22 = covariance(n, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz)
     lam, nx, ny, nz = eigen33(a00, a01, a02, a11, a12, a22)
     tr = a00 + a11 + a22
     curv = abs(lam / tr) if tr != 0 else 0.0
@@ -583,7 +583,7 @@ def _normals_kernel(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, viewpoint
                 a7 += nsum[n, 6]
                 a8 += nsum[n, 7]
                 a9 += nsum[n, 8]
-            a00, a01, a02, a11, a12, a22 = _covariance(float(cnt), a1, a2, a3, a4, a5, a6, a7, a8, a9)
+            a00, a01, a02, a11, a12, a22 = covariance(float(cnt), a1, a2, a3, a4, a5, a6, a7, a8, a9)
             (_, w[i, 0], w[i, 1], w[i, 2], w[i, 3], w[i, 4], w[i, 5], w[i, 6], w[i, 7], w[i, 8], w[i, 9],
              quad[i]) = _eigen33_cubic(a00, a01, a02, a11, a12, a22)
         for i in range(m):
