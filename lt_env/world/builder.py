@@ -5,7 +5,7 @@ hidden (an absent one is parked at its own spot far under the floor, never rende
 and the static ones (floor, walls, racks, pillars, extinguishers, bins, floor lines) because rigid
 bodies cost the solver nothing per substep. The alternative, ``merge_static=True``, makes the static
 objects links of fixed multibodies, which renders no faster (one draw call per link either way) and
-doubles the physics substep (the articulated-body pass runs over every link). Masks are rendered
+makes each physics substep ~1.5x slower (the articulated-body pass runs over every link). Masks are rendered
 with ``ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX`` (pixel = ``body + ((link + 1) << 24)``) so both
 layouts map to object ids. Every object is one textured mesh (flat colours through a palette
 texture), written once as OBJ + MTL so TinyRenderer and the EGL renderer both load it.
