@@ -142,8 +142,7 @@ class World:
             )
         # Bullet never deactivates a mass-0 body, so it would refresh every one's bounding box in the
         # broadphase on every substep (two thirds of the substep here). Asleep, they still collide with
-        # the (awake) robot and rays, and a pose reset updates the moved body's box at once; a body given
-        # mass later must be woken (activationState=ACTIVATION_STATE_WAKE_UP) to fall.
+        # the (awake) robot and rays, and a pose reset updates the moved body's box at once.
         for body in {b for b, _ in self._where}:
             p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_SLEEP, physicsClientId=self.client)
         self._built = True
