@@ -116,46 +116,6 @@ def test_describe_segments_equals_vfh_of_each_segment_without_grid():
     np.testing.assert_allclose(desc[1], ref, atol=1e-4)
 
 
-def _brute_neighbours(points, labels, k):
-    """k least (squared distance, index) pairs within each point's segment, -1 padded (the definition)."""
-    out = np.full((points.shape[0], k), -1, np.int64)
-    for i in np.flatnonzero(labels >= 0):
-        same = np.flatnonzero(labels == labels[i])
-        d = ((points[same] - points[i]) ** 2).sum(axis=1)
-        nb = same[np.lexsort((same, d))][:k]
-        out[i, :nb.size] = nb
-    return out
-
-
-@pytest.mark.parametrize("cell", [0.0, 0.01, 0.05, 3.0])
-def test_segment_normals_use_the_exact_k_nearest_of_the_same_segment(cell):
-    from perception.segment_normals import segment_normals
-
-    rng = np.random.default_rng(4)
-    lattice = np.stack(np.meshgrid(np.arange(12), np.arange(10), indexing="ij"), -1).reshape(-1, 2) * 0.01
-    pts = np.r_[np.c_[lattice, np.full(len(lattice), 2.0)],  # exact ties everywhere
-                rng.normal([0.3, 0.0, 2.5], [0.1, 0.1, 0.01], (300, 3)),  # a noisy patch
-                [[0.3, 0.0, 2.5], [0.3, 0.0, 2.5], [2.0, 1.0, 3.0]],  # a duplicate and a far outlier
-                rng.uniform(-1, 1, (5, 3)) + [0, 0, 3], [[0.0, 0.0, 1.0], [0.0, 0.1, 1.0]]]
-    labels = np.r_[np.zeros(len(lattice), np.int64), np.full(303, 2), np.full(5, 5), [7, 7]]
-    labels[::17] = -1
-    for k in (1, 6, 20):
-        nb = np.zeros((len(pts), k), np.int64)
-        normals = segment_normals(pts, labels, k, cell, nb)
-        np.testing.assert_array_equal(nb, _brute_neighbours(pts, labels, k))
-        for i in np.flatnonzero(labels >= 0):
-            n = nb[i][nb[i] >= 0]
-            if n.size < 3:
-                assert np.all(normals[i] == 0.0)
-                continue
-            diff = pts[n] - pts[i]
-            cov = diff.T @ diff / n.size - np.outer(diff.mean(0), diff.mean(0))
-            w, v = np.linalg.eigh(cov)
-            assert abs(np.linalg.norm(normals[i]) - 1.0) < 1e-12 and normals[i] @ pts[i] <= 0.0
-            if w[1] - w[0] > 1e-9 * max(w[2], 1e-30):  # a well-defined normal: same as LAPACK's
-                assert abs(abs(normals[i] @ v[:, 0]) - 1.0) < 1e-9
-
-
 def test_describe_segments_handles_empty_and_tiny_segments():
     empty = PointCloud.empty()
     ids, desc, sizes, cen = describe_segments(empty, np.zeros(0, np.int64))

@@ -33,9 +33,9 @@ def _check(points, labels, k, cell) -> int:
         diff = points[n] - points[i]
         cov = diff.T @ diff / n.size - np.outer(diff.mean(0), diff.mean(0))
         w, v = np.linalg.eigh(cov)
-        assert abs(np.linalg.norm(normals[i]) - 1.0) < 1e-9 and normals[i] @ points[i] <= 0.0
-        if w[1] - w[0] > 1e-6 * max(w[2], 1e-30):  # a well-defined normal: LAPACK's, up to sign
-            assert abs(abs(normals[i] @ v[:, 0]) - 1.0) < 1e-6
+        assert abs(np.linalg.norm(normals[i]) - 1.0) < 1e-12 and normals[i] @ points[i] <= 0.0
+        if w[1] - w[0] > 1e-9 * max(w[2], 1e-30):  # a well-defined normal: LAPACK's, up to sign
+            assert abs(abs(normals[i] @ v[:, 0]) - 1.0) < 1e-9
             compared += 1
     return compared
 
@@ -61,6 +61,21 @@ def test_neighbours_and_normals_match_the_brute_force_definition(k, cell):
     pts, lab = _clouds()
     compared = _check(pts, lab, k, cell)
     assert compared == 0 if k < 3 else compared > 1500  # k = 1: no normal (fewer than 3 neighbours)
+
+
+@pytest.mark.parametrize("cell", [0.0, 0.01, 0.05, 3.0])
+def test_lattice_ties_a_noisy_patch_and_outliers(cell):
+    rng = np.random.default_rng(4)
+    lattice = np.stack(np.meshgrid(np.arange(12), np.arange(10), indexing="ij"), -1).reshape(-1, 2) * 0.01
+    pts = np.r_[np.c_[lattice, np.full(len(lattice), 2.0)],  # exact ties everywhere
+                rng.normal([0.3, 0.0, 2.5], [0.1, 0.1, 0.01], (300, 3)),  # a noisy patch
+                [[0.3, 0.0, 2.5], [0.3, 0.0, 2.5], [2.0, 1.0, 3.0]],  # a duplicate and a far outlier
+                rng.uniform(-1, 1, (5, 3)) + [0, 0, 3], [[0.0, 0.0, 1.0], [0.0, 0.1, 1.0]]]
+    labels = np.r_[np.zeros(len(lattice), np.int64), np.full(303, 2), np.full(5, 5), [7, 7]]
+    labels[::17] = -1
+    assert _check(pts, labels, 1, cell) == 0
+    for k in (6, 20):
+        assert _check(pts, labels, k, cell) > 300
 
 
 def test_empty_and_unlabelled_input():
