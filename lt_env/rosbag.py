@@ -44,12 +44,14 @@ class ExportError(ValueError):
     """The input is not a recording this exporter can read, or the output would overwrite a bag."""
 
 
-def _typestore():
+def _rosbags():
+    """(ROS 2 typestore, StoragePlugin, Writer) of the rosbags package, or a clear error without it."""
     try:
+        from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise ExportError("ROS bag export needs the 'rosbags' package: pip install 'lt-warehouse[export]'") from exc
-    return get_typestore(Stores.ROS2_HUMBLE)
+    return get_typestore(Stores.ROS2_HUMBLE), StoragePlugin, Writer
 
 
 def _index(path: Path) -> list[tuple[str, str]]:
@@ -183,8 +185,6 @@ def _cameras(session: Path) -> list[str]:
 def export_session(session: str | Path, bag: str | Path, *, depth_encoding: str = "16UC1",
                    storage: str = "sqlite3", masks: bool = True, epoch: float = _EPOCH) -> dict:
     """Write one session folder of a recording as the rosbag2 folder ``bag``; returns message counts."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-
     session, bag = Path(session), Path(bag)
     if depth_encoding not in DEPTH_ENCODINGS:
         raise ExportError(f"depth_encoding: expected one of {DEPTH_ENCODINGS}, got {depth_encoding!r}")
@@ -197,7 +197,8 @@ def export_session(session: str | Path, bag: str | Path, *, depth_encoding: str 
     cams = _cameras(session)
     t_odom, T_odom = tum.read_trajectory(session / "odometry.txt")
     t_gt, T_gt = tum.read_trajectory(session / "groundtruth_base.txt")
-    msgs = _Msgs(_typestore(), float(epoch))
+    typestore, StoragePlugin, Writer = _rosbags()
+    msgs = _Msgs(typestore, float(epoch))
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     # rosbags names the storage file after the bag folder: build ``<bag name>`` inside a hidden folder
     partial = bag.with_name(f".{bag.name}.partial")
