@@ -13,6 +13,7 @@ however it is reached: everything in it is drawn from (seed, k).
 
 from __future__ import annotations
 
+import math
 import os
 from contextlib import nullcontext
 from typing import Any
@@ -33,7 +34,7 @@ from lt_env.sensors.rgbd_camera import RGBDCamera
 from lt_env.sessions import SessionManager, check_session
 from lt_env.task import ExplorationTask
 from lt_env.views import render_view
-from lt_env.world.builder import World
+from lt_env.world.builder import MAX_EDGE, World
 
 __all__ = ["LTWarehouseEnv", "ODOM_KEYS"]
 
@@ -74,7 +75,8 @@ class LTWarehouseEnv(gym.Env):
         # The EGL plugin must be loaded before any body exists, so the renderer is chosen first.
         size = (cfg.camera.width, cfg.camera.height)
         self.renderer = select_renderer(c, cfg.renderer, size=size) if cfg.cameras else "none"
-        self.world = World(c, self.scenario)
+        # TinyRenderer wants small mesh cells (MAX_EDGE); EGL clips large triangles and pays per vertex.
+        self.world = World(c, self.scenario, max_edge=math.inf if self.renderer == "egl" else MAX_EDGE)
         self.world.build()
         self.robot = OmniBase(c, cfg.robot, cfg.mounts)
         self.odometry = WheelOdometry(cfg.odometry, cfg.robot)

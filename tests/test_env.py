@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import subprocess
 import sys
@@ -14,6 +15,7 @@ import pytest
 
 import lt_env  # noqa: F401
 from lt_env.config import ConfigError
+from lt_env.world.builder import MAX_EDGE
 
 SMALL = {"width": 64, "height": 48}
 
@@ -404,3 +406,16 @@ def test_info_carries_session_changes_and_lighting(env):
     assert {"forklift", "worker_0"} <= set(gt["actors"])
     with pytest.raises(ValueError, match="unknown key"):
         env.reset(options={"sesion": 1})
+
+
+@pytest.mark.parametrize("renderer", ["tiny", "egl"])
+def test_world_meshes_follow_the_renderer(renderer):
+    """TinyRenderer gets MAX_EDGE mesh cells; EGL (which pays per vertex) unsubdivided meshes."""
+    e = gym.make("LTWarehouse-v0", **{**SMALL, "renderer": renderer})
+    try:
+        u = e.unwrapped
+        if u.renderer != renderer:
+            pytest.skip(f"{renderer} is not available here")
+        assert u.world.max_edge == (math.inf if renderer == "egl" else MAX_EDGE)
+    finally:
+        e.close()

@@ -11,6 +11,7 @@ import pytest
 from lt_env.paths import ASSETS_DIR as ASSETS
 from lt_env.scenario import load_scenario
 from lt_env.world import World
+from lt_env.world.builder import MAX_EDGE
 from lt_env.world.layout import CATEGORIES, sample_layout, world_spec
 
 SEG_FLAGS = p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX
@@ -464,3 +465,43 @@ def test_merged_statics_spread_over_multibodies_of_127_links(tmp_path) -> None:
             assert world.object_id_of(*world.body_of(o["id"])) == o["id"]
     finally:
         p.disconnect(c)
+
+
+def test_unsubdivided_meshes_render_the_same_scene_with_fewer_triangles() -> None:
+    """``max_edge=math.inf`` (the EGL worlds) only drops TinyRenderer's mesh cells: same surfaces."""
+    views = [((0.0, -3.5, 1.2), (0.0, 0.0, 0.8)), ((-4.0, 2.0, 2.5), (2.0, -1.0, 0.5))]
+    out = []
+    for max_edge in (MAX_EDGE, math.inf):
+        c = p.connect(p.DIRECT)
+        try:
+            w = World(c, load_scenario("small"), max_edge=max_edge)
+            w.build()
+            w.reset(np.random.default_rng(3))
+            tris = sum(w.n_triangles.values())
+            frames = []
+            for eye, target in views:
+                view = p.computeViewMatrix(eye, target, [0, 0, 1])
+                proj = p.computeProjectionMatrixFOV(60.0, 4 / 3, 0.05, 30.0)
+                _, _, _, depth, seg = p.getCameraImage(
+                    80, 60, view, proj, renderer=p.ER_TINY_RENDERER, flags=SEG_FLAGS, physicsClientId=c
+                )
+                seg = np.reshape(np.asarray(seg, dtype=np.int32), (60, 80))
+                frames.append((np.reshape(np.asarray(depth, np.float64), (60, 80)), w.mask_to_ids(seg)))
+            out.append((tris, frames, _table(w)))
+        finally:
+            p.disconnect(c)
+    (tris_a, a, table_a), (tris_b, b, table_b) = out
+    assert table_a == table_b
+    assert tris_b < 0.9 * tris_a
+    for (depth_a, ids_a), (depth_b, ids_b) in zip(a, b, strict=True):
+        assert len(np.unique(ids_a)) > 5
+        # Only where a silhouette crosses a pixel centre may the other triangulation decide otherwise.
+        assert (ids_a != ids_b).mean() < 0.01
+        same = ids_a == ids_b
+        assert np.allclose(depth_a[same], depth_b[same], rtol=0, atol=1e-4)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.nan])
+def test_max_edge_must_be_positive(client, bad) -> None:
+    with pytest.raises(ValueError, match="max_edge"):
+        World(client, load_scenario("small"), max_edge=bad)

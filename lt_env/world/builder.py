@@ -53,7 +53,8 @@ WORLD_COLLISION_GROUP = 2
 WORLD_COLLISION_MASK = -1 ^ WORLD_COLLISION_GROUP
 _MAX_LINKS = 127  # PyBullet's limit of links per multibody
 MAX_EDGE = 2.0  # m, longest mesh cell edge: TinyRenderer pays per triangle and per bounding-box pixel (2.0 measured
-# 8 % faster than 1.0 at 128x96 and no slower at 640x480; 0.5 and 4.0 were 2x and 1.5x slower)
+# 8 % faster than 1.0 at 128x96 and no slower at 640x480; 0.5 and 4.0 were 2x and 1.5x slower). EGL clips and
+# pays per vertex instead: its worlds are not subdivided (math.inf).
 
 
 def mesh_cache_dir() -> Path:
@@ -96,10 +97,15 @@ def _atomic_write(path: Path, data: bytes) -> None:
 class World:
     """The warehouse of one scenario inside one PyBullet client."""
 
-    def __init__(self, client: int, scenario: Scenario, *, merge_static: bool = False) -> None:
+    def __init__(
+        self, client: int, scenario: Scenario, *, merge_static: bool = False, max_edge: float = MAX_EDGE
+    ) -> None:
         self.client = int(client)
         self.scenario = scenario
         self.merge_static = bool(merge_static)  # True: static objects as links of fixed multibodies
+        if not max_edge > 0:
+            raise ValueError(f"World: max_edge must be > 0 (math.inf: no subdivision), got {max_edge!r}")
+        self.max_edge = float(max_edge)  # mesh cells no longer than this; see MAX_EDGE
         self.spec = world_spec(scenario)
         self._objects = self.spec.objects
         self._layout: Layout = nominal_layout(self.spec)
@@ -157,14 +163,14 @@ class World:
                 raise ValueError(f"part kind {parts[0].kind!r} must be an object's only part")
             q = parts[0]
             if q.kind == "cardboard":
-                return meshes.box(q.size, max_edge=MAX_EDGE, faces_kept=q.faces), q.texture
+                return meshes.box(q.size, max_edge=self.max_edge, faces_kept=q.faces), q.texture
             if q.kind == "floor":
                 t = self.scenario.building.wall_thickness
                 return meshes.tiled_quad(
-                    q.size[0] + 2 * t, q.size[1] + 2 * t, self.scenario.building.floor_tile, max_edge=MAX_EDGE
+                    q.size[0] + 2 * t, q.size[1] + 2 * t, self.scenario.building.floor_tile, max_edge=self.max_edge
                 ), q.texture
             return meshes.polyline_strip(
-                q.points, q.size[0], q.closed, q.pos[2], max_edge=MAX_EDGE
+                q.points, q.size[0], q.closed, q.pos[2], max_edge=self.max_edge
             ), q.texture
         out = []
         for q in parts:
@@ -173,7 +179,7 @@ class World:
                 side = None if q.side_rgba is None else meshes.palette_uv(PALETTE.index(q.side_rgba))
                 out.append(
                     meshes.box(
-                        q.size, q.pos, q.rpy, max_edge=MAX_EDGE, uv=uv, side_uv=side, faces_kept=q.faces
+                        q.size, q.pos, q.rpy, max_edge=self.max_edge, uv=uv, side_uv=side, faces_kept=q.faces
                     )
                 )
             elif q.kind == "cylinder":
