@@ -132,9 +132,12 @@ class EnvConfig:
     render_width: int = 640  # px, render_mode="rgb_array" picture
     render_height: int = 480  # px
     render_view: str = "follow"  # "follow" (third person) | "top"
-    # Per-camera instance masks in info / ground_truth(); False skips the seg render (EGL draws the
-    # scene twice for it) except on the steps the schedule needs them, and leaves "masks" empty.
+    # Per-camera instance masks in info / ground_truth(); False makes them only on the steps the schedule
+    # needs them and leaves "masks" empty.
     ground_truth_masks: bool = True
+    # How masks are made: "render" (the renderer's seg pass), "raster" (the world's meshes z-buffered on the
+    # CPU: no second EGL draw; ~1 pixel in 10^4 differs from the seg pass), "auto" (raster with EGL).
+    mask_source: str = "auto"
 
 
 # Flat shortcuts accepted by make_config / gym.make, mapped to key paths.
@@ -301,5 +304,9 @@ def validate(cfg: EnvConfig) -> None:
         raise ConfigError(f"config key 'cameras': duplicate names in {cfg.cameras!r}")
     if cfg.renderer not in ("auto", "tiny", "egl"):
         raise ConfigError(f"config key 'renderer': expected 'auto', 'tiny' or 'egl', got {cfg.renderer!r}")
+    if cfg.mask_source not in ("auto", "render", "raster"):
+        raise ConfigError(
+            f"config key 'mask_source': expected 'auto', 'render' or 'raster', got {cfg.mask_source!r}"
+        )
     if cfg.render_view not in ("follow", "top"):
         raise ConfigError(f"config key 'render_view': expected 'follow' or 'top', got {cfg.render_view!r}")

@@ -28,7 +28,9 @@ from lt_env.robot.base import OmniBase
 from lt_env.robot.odometry import WheelOdometry
 from lt_env.scenario import load_scenario
 from lt_env.sensors import egl_context
+from lt_env.sensors.camera_model import view_matrix_array
 from lt_env.sensors.culling import FrustumCuller
+from lt_env.sensors.mask_raster import MaskRasterizer
 from lt_env.sensors.renderer import select_renderer
 from lt_env.sensors.rgbd_camera import RGBDCamera
 from lt_env.sessions import SessionManager, check_session
@@ -83,6 +85,9 @@ class LTWarehouseEnv(gym.Env):
         self.task = ExplorationTask(cfg.task)
         self.cameras = {name: RGBDCamera(c, name, cfg.camera, self.renderer) for name in cfg.cameras}
         self._optical = {name: f"camera_{name}_optical_frame" for name in self.cameras}
+        # EGL draws the scene again for a seg mask; the world's meshes z-buffered on the CPU cost far less.
+        raster = cfg.mask_source == "raster" or (cfg.mask_source == "auto" and self.renderer == "egl")
+        self._rasterizer = MaskRasterizer(self.world, *size) if raster and self.cameras else None
         # TinyRenderer draws every triangle of the scene: cull what a camera cannot see (bit-identical result).
         self._culler = FrustumCuller(c, self.world.body_ids()) if self.renderer == "tiny" else None
         for cam in self.cameras.values():
@@ -275,14 +280,19 @@ class LTWarehouseEnv(gym.Env):
             self._culler.update(self.world.pop_moved_bodies())
         # Masks also when a timed change may be due: the schedule only changes what no camera sees.
         masks = self.config.ground_truth_masks or self.sessions.masks_needed(self._time)
+        seg_pass = masks and self._rasterizer is None
         for name, cam in self.cameras.items():
             rgb, depth, seg = self.sessions.observe(
-                name, cam, self.robot.T_world_link(self._optical[name]), self._rngs[f"noise_{name}"], masks
+                name, cam, self.robot.T_world_link(self._optical[name]), self._rngs[f"noise_{name}"], seg_pass
             )
             obs[f"rgb_{name}"] = rgb
             obs[f"depth_{name}"] = depth
-            if masks:
+            if seg_pass:
                 self._masks[name] = self.world.mask_to_ids(seg)
+            elif masks:
+                T = self.sessions.camera_pose(name)
+                PV = cam.raster_projection @ view_matrix_array(T, check=False)
+                self._masks[name] = self._rasterizer.mask(PV, T, cam.last_zbuf, cam.near, cam.far)
         obs["odom"] = np.clip(self._odom, -_ODOM_LIMIT, _ODOM_LIMIT)
         self._last_obs = obs
         return obs

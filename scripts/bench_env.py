@@ -1,11 +1,13 @@
 #!/usr/bin/env python
 """Benchmark of the env's hot path: steps/s per profile, as a ratio to bare PyBullet work of the same scene.
 
-Profiles: ``d435`` (2 cameras 640x480 RGB-D), ``rl`` (2 cameras 128x96), ``rl-lean`` (the same with
-``ground_truth_masks=False``: no seg renders) and ``blind`` (no cameras).
+Profiles: ``d435`` (2 cameras 640x480 RGB-D), ``rl`` (2 cameras 128x96), ``rl-render-masks`` (the same with
+the masks from the renderer's seg pass instead of the CPU rasteriser, ``mask_source="render"``), ``rl-lean``
+(``ground_truth_masks=False``: no masks) and ``blind`` (no cameras).
 The baseline, measured in the same run on the same env and robot pose, is the bare ``getCameraImage``
 calls of the same cameras (same matrices, flags and light; EGL: into the plugin's own 1024x768 surface,
-as PyBullet alone renders, with a second line for the env's image-sized surfaces) for camera profiles and the bare
+as PyBullet alone renders, with a second line for the env's own renders: image-sized surfaces, and no seg
+pass where the masks are rasterised, whose cost is printed too) for camera profiles and the bare
 ``stepSimulation`` substeps for ``blind``; ratio = baseline time / env step time (1.0 = no overhead).
 Also: RSS before/after 10k blind steps, the ``d435`` step in sessions 0-3 (light and sensor ageing cost
 extra), and the cost of a session change (``reset()`` to the next
@@ -33,13 +35,14 @@ import gymnasium as gym  # noqa: E402
 
 import lt_env  # noqa: E402,F401
 from lt_env.sensors import egl_context  # noqa: E402
-from lt_env.sensors.camera_model import view_matrix  # noqa: E402
+from lt_env.sensors.camera_model import view_matrix, view_matrix_array  # noqa: E402
 from lt_env.sensors.rgbd_camera import _light_kwargs  # noqa: E402
 
 PROFILES = {
     "d435": {"width": 640, "height": 480},
     "rl": {"width": 128, "height": 96},
-    "rl-lean": {"width": 128, "height": 96, "ground_truth_masks": False},  # no seg renders (EGL: a pass less)
+    "rl-render-masks": {"width": 128, "height": 96, "mask_source": "render"},  # EGL: a second draw for masks
+    "rl-lean": {"width": 128, "height": 96, "ground_truth_masks": False},  # no masks
     "blind": {"cameras": []},
 }
 
@@ -94,6 +97,10 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
             masks = env.config.ground_truth_masks
             flags = p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX if masks else p.ER_NO_SEGMENTATION_MASK
 
+            # the env's own renders: the seg pass only where the masks are not rasterised
+            rasterised = masks and env._rasterizer is not None
+            own_flags = p.ER_NO_SEGMENTATION_MASK if rasterised else flags
+
             def render_all(cull: bool, own_surface: bool = False):
                 for cam, T, view in calls:
                     if cull:
@@ -105,7 +112,7 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
                             viewMatrix=view,
                             projectionMatrix=cam.projection,
                             renderer=cam._flag,
-                            flags=flags,
+                            flags=own_flags if own_surface else flags,
                             physicsClientId=c,
                             **light,
                         )
@@ -120,6 +127,10 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
                 fns["culled"] = lambda: render_all(True)
             if env.renderer == "egl":  # the env's own renders: its context, into image-sized surfaces
                 fns["own"] = lambda: render_all(False, own_surface=True)
+            if rasterised:  # the masks from the world's meshes, as the env makes them
+                frames = [(cam, env.sessions.camera_pose(name), cam.last_zbuf) for name, cam in env.cameras.items()]
+                jobs = [(cam.raster_projection @ view_matrix_array(T, check=False), T, z, cam) for cam, T, z in frames]
+                fns["raster"] = lambda: [env._rasterizer.mask(PV, T, z, cam.near, cam.far) for PV, T, z, cam in jobs]
             baseline = f"getCameraImage x{len(calls)}"
         else:
             substeps = env._substeps
@@ -145,6 +156,8 @@ def bench_profile(name: str, kwargs: dict, n: int, batches: int, renderer: str) 
             result["culled_render_ms"] = t["culled"] * 1e3
             result["overhead_ms"] = (t["env"] - t["culled"]) * 1e3
             result["ratio_to_culled_render"] = t["culled"] / t["env"]
+        if "raster" in t:
+            result["raster_ms"] = t["raster"] * 1e3
         if "own" in t:
             result["own_render_ms"] = t["own"] * 1e3
             result["overhead_ms"] = (t["env"] - t["own"]) * 1e3
@@ -232,16 +245,16 @@ def main() -> int:
     ap.add_argument("--memory-steps", type=int, default=10_000)
     ap.add_argument("--json", type=Path, default=None, help="also write the figures to this file")
     args = ap.parse_args()
-    reps = {"d435": (5, 5), "rl": (30, 5), "rl-lean": (30, 5), "blind": (500, 5)}
+    reps = {"d435": (5, 5), "rl": (30, 5), "rl-render-masks": (30, 5), "rl-lean": (30, 5), "blind": (500, 5)}
     if args.quick:
-        reps = {"d435": (2, 3), "rl": (10, 3), "rl-lean": (10, 3), "blind": (100, 3)}
+        reps = {"d435": (2, 3), "rl": (10, 3), "rl-render-masks": (10, 3), "rl-lean": (10, 3), "blind": (100, 3)}
     results = [bench_profile(name, kw, *reps[name], renderer=args.renderer) for name, kw in PROFILES.items()]
     print(
-        f"{'profile':8} {'renderer':8} {'steps/s':>9} {'step ms':>9} {'baseline':>22} {'base ms':>9} {'ratio':>6}"
+        f"{'profile':15} {'renderer':8} {'steps/s':>9} {'step ms':>9} {'baseline':>22} {'base ms':>9} {'ratio':>6}"
     )
     for r in results:
         print(
-            f"{r['profile']:8} {r['renderer']:8} {r['env_steps_per_s']:9.1f} {r['env_step_ms']:9.3f} "
+            f"{r['profile']:15} {r['renderer']:8} {r['env_steps_per_s']:9.1f} {r['env_step_ms']:9.3f} "
             f"{r['baseline']:>22} {r['baseline_ms']:9.3f} {r['ratio']:6.3f}"
         )
     for r in results:
@@ -252,8 +265,10 @@ def main() -> int:
             )
         if "own_render_ms" in r:
             print(
-                f"{r['profile']}: the same renders into image-sized surfaces (as the env) {r['own_render_ms']:.3f} ms; "
+                f"{r['profile']}: the env's own renders (image-sized surfaces"
+                f"{', no seg pass' if 'raster_ms' in r else ''}) {r['own_render_ms']:.3f} ms; "
                 f"env overhead beyond them {r['overhead_ms']:.3f} ms (ratio {r['ratio_to_own_render']:.3f})"
+                + (f", of which the rasterised masks {r['raster_ms']:.3f} ms" if "raster_ms" in r else "")
             )
     mem = bench_memory(1000 if args.quick else args.memory_steps)
     print(

@@ -22,6 +22,7 @@ from lt_env.sensors.camera_model import (
     _check_pose,
     as_intrinsics,
     projection_matrix,
+    projection_matrix_array,
     scale_intrinsics,
     view_matrix,
 )
@@ -122,6 +123,10 @@ class RGBDCamera:
         self.near = float(config.near)
         self.far = float(config.far)
         self.projection = projection_matrix(self.K, self.width, self.height, self.near, self.far, renderer)
+        # K's projection with OpenGL's pixel centres (what the renders match), row-major, for CPU rasterising
+        self.raster_projection = projection_matrix_array(self.K, self.width, self.height, self.near, self.far, "egl")
+        self.raster_projection.setflags(write=False)
+        self.last_zbuf: np.ndarray | None = None  # the last render's raw [0, 1] depth buffer (H*W, rows top-down)
         self._flag = _RENDERER_FLAGS[renderer]
         self._egl = renderer == "egl"
         # The stereo error depends on the depth imagers' focal length (87 deg HFOV) at the matcher's own
@@ -167,6 +172,7 @@ class RGBDCamera:
         seg = np.asarray(seg, dtype=np.int32).reshape(h, w) if segmentation else None
         # z = far * near / (far - (far - near) * d), in float64 (float32 d crowds near 1 far away).
         zb = np.asarray(zbuf, dtype=np.float32).reshape(-1)
+        self.last_zbuf = zb
         depth = np.empty((h, w), np.float32)
         linearize_depth_into(zb, self._a, self._b, self.far, self._zmin, self._zmax, depth)
         return rgb, depth, seg

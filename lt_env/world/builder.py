@@ -116,6 +116,7 @@ class World:
         self._movable: list[int] = [o.id for o in self._objects if o.cls != "static"]
         self._tex_dir = Path()
         self._shape_cache: dict[Any, Any] = {}
+        self._triangles: dict[tuple[Part, ...], np.ndarray] = {}  # parts -> (T, 3, 3) as in their OBJ file
         self.n_triangles: dict[int, int] = {}  # visual shape id -> triangles (for benchmarks)
 
     # ------------------------------------------------------------------ building
@@ -201,6 +202,9 @@ class World:
                 raise RuntimeError(f"PyBullet could not create a visual shape for {parts[0].kind!r}")
             self._shape_cache[key] = (vid, tex)
             self.n_triangles[vid] = mesh.n_triangles
+            # The OBJ file keeps 6 decimals and the renderers load float32 vertices.
+            verts = np.round(mesh.vertices, 6).astype(np.float32).astype(np.float64)
+            self._triangles[parts] = verts[np.asarray(mesh.indices).reshape(-1, 3)]
         return self._shape_cache[key]
 
     def _collision(self, parts: tuple[Part, ...]) -> int:
@@ -477,6 +481,15 @@ class World:
         if changed:
             self._refresh_visible()
         return changed
+
+    def local_triangles(self, oid: int) -> np.ndarray:
+        """Triangles (T, 3, 3) of object ``oid``'s visual mesh in its body frame, vertices as rendered."""
+        self._require_built()
+        return self._triangles[self._objects[oid].parts]
+
+    def poses_and_presence(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every object's current pose (N, 7) and presence (N,): the live arrays, read-only by convention."""
+        return self._layout.poses, self._layout.present
 
     def pose_of(self, oid: int) -> np.ndarray:
         """Current pose (x, y, z, qx, qy, qz, qw) of object ``oid`` (its parking spot when absent)."""
