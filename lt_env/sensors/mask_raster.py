@@ -122,6 +122,27 @@ def _raster_triangle(win, f, oid, width, height, zb, ids):
     dzdx = ((z1 - z0) * (y2 - y0) - (z2 - z0) * (y1 - y0)) / area
     dzdy = ((z2 - z0) * (x1 - x0) - (z1 - z0) * (x2 - x0)) / area
     ax0, ax1, ax2 = -(y2 - y1), -(y0 - y2), -(y1 - y0)
+    if xmax - xmin < 4:  # narrow: testing every pixel is cheaper than finding the spans
+        for py in range(ymin, ymax + 1):
+            cy = py + 0.5
+            row = height - 1 - py
+            b0 = (x2 - x1) * (cy - y1) - ax0 * x1
+            b1 = (x0 - x2) * (cy - y2) - ax1 * x2
+            b2 = (x1 - x0) * (cy - y0) - ax2 * x0
+            zrow = z0 + dzdy * (cy - y0) - dzdx * x0
+            for px in range(xmin, xmax + 1):
+                cx = px + 0.5
+                if ax0 * cx + b0 < 0 or ax1 * cx + b1 < 0 or ax2 * cx + b2 < 0:
+                    continue
+                z = zrow + dzdx * cx
+                if z < zb[row, px]:
+                    zb[row, px] = z
+                    ids[row, px] = oid
+        return
+    # 1 / a for the span ends (their rounding is far inside the pixel of margin)
+    r0 = 1.0 / ax0 if ax0 != 0 else 0.0
+    r1 = 1.0 / ax1 if ax1 != 0 else 0.0
+    r2 = 1.0 / ax2 if ax2 != 0 else 0.0
     for py in range(ymin, ymax + 1):
         cy = py + 0.5
         row = height - 1 - py  # GL rows count from the bottom, image rows from the top
@@ -130,11 +151,11 @@ def _raster_triangle(win, f, oid, width, height, zb, ids):
         b2 = (x1 - x0) * (cy - y0) - ax2 * x0
         lo, hi = xmin - 0.5, xmax + 1.5
         empty = False
-        for ax, bx in ((ax0, b0), (ax1, b1), (ax2, b2)):
+        for ax, bx, rx in ((ax0, b0, r0), (ax1, b1, r1), (ax2, b2, r2)):
             if ax > 0:
-                lo = max(lo, -bx / ax)
+                lo = max(lo, -bx * rx)
             elif ax < 0:
-                hi = min(hi, -bx / ax)
+                hi = min(hi, -bx * rx)
             elif bx < 0:
                 empty = True
         if empty or hi < lo:
@@ -207,8 +228,8 @@ def rasterize_ids(PV, eye, poses, present, spheres, tris, planes, starts, width,
                     continue
             for k in range(n):
                 iw = 1.0 / poly[k, 3]
-                win[k, 0] = np.round((poly[k, 0] * iw * 0.5 + 0.5) * width * _SNAP) / _SNAP
-                win[k, 1] = np.round((poly[k, 1] * iw * 0.5 + 0.5) * height * _SNAP) / _SNAP
+                win[k, 0] = np.rint((poly[k, 0] * iw * 0.5 + 0.5) * width * _SNAP) / _SNAP
+                win[k, 1] = np.rint((poly[k, 1] * iw * 0.5 + 0.5) * height * _SNAP) / _SNAP
                 win[k, 2] = poly[k, 2] * iw * 0.5 + 0.5
             for f in range(1, n - 1):
                 _raster_triangle(win, f, o, width, height, zb, ids)

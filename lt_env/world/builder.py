@@ -7,8 +7,9 @@ bodies cost the solver nothing per substep. The alternative, ``merge_static=True
 objects links of fixed multibodies, which renders no faster (one draw call per link either way) and
 makes each physics substep ~1.5x slower (the articulated-body pass runs over every link). Masks are rendered
 with ``ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX`` (pixel = ``body + ((link + 1) << 24)``) so both
-layouts map to object ids. Every object is one textured mesh (flat colours through a palette
-texture), written once as OBJ + MTL so TinyRenderer and the EGL renderer both load it.
+layouts map to object ids (or rasterised from the same meshes on the CPU: ``lt_env.sensors.mask_raster``).
+Every object is one textured mesh (flat colours through a palette texture), written once as OBJ + MTL so
+TinyRenderer and the EGL renderer both load it.
 """
 
 from __future__ import annotations
