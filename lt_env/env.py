@@ -28,7 +28,6 @@ from lt_env.robot.base import OmniBase
 from lt_env.robot.odometry import WheelOdometry
 from lt_env.scenario import load_scenario
 from lt_env.sensors import egl_context
-from lt_env.sensors.camera_model import view_matrix_array
 from lt_env.sensors.culling import FrustumCuller
 from lt_env.sensors.mask_raster import MaskRasterizer
 from lt_env.sensors.renderer import select_renderer
@@ -290,8 +289,8 @@ class LTWarehouseEnv(gym.Env):
             if seg_pass:
                 self._masks[name] = self.world.mask_to_ids(seg)
             elif masks:
+                PV = cam.raster_projection @ cam.last_view
                 T = self.sessions.camera_pose(name)
-                PV = cam.raster_projection @ view_matrix_array(T, check=False)
                 self._masks[name] = self._rasterizer.mask(PV, T, cam.last_zbuf, cam.near, cam.far)
         obs["odom"] = np.clip(self._odom, -_ODOM_LIMIT, _ODOM_LIMIT)
         self._last_obs = obs

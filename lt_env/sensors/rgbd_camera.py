@@ -24,7 +24,7 @@ from lt_env.sensors.camera_model import (
     projection_matrix,
     projection_matrix_array,
     scale_intrinsics,
-    view_matrix,
+    view_matrix_array,
 )
 from lt_env.sensors.culling import FrustumCuller
 from lt_env.sensors.depth_noise import D435DepthNoise
@@ -127,6 +127,7 @@ class RGBDCamera:
         self.raster_projection = projection_matrix_array(self.K, self.width, self.height, self.near, self.far, "egl")
         self.raster_projection.setflags(write=False)
         self.last_zbuf: np.ndarray | None = None  # the last render's raw [0, 1] depth buffer (H*W, rows top-down)
+        self.last_view: np.ndarray | None = None
         self._flag = _RENDERER_FLAGS[renderer]
         self._egl = renderer == "egl"
         # The stereo error depends on the depth imagers' focal length (87 deg HFOV) at the matcher's own
@@ -153,7 +154,9 @@ class RGBDCamera:
         depth are the same either way) and returns None for seg.
         """
         kwargs = self._light_args(light)
-        view = view_matrix(T_world_optical)
+        V = view_matrix_array(T_world_optical)
+        self.last_view = V  # world -> OpenGL eye of the last render (4x4 row-major), for CPU rasterising
+        view = tuple(V.T.reshape(-1).tolist())  # what view_matrix() gives
         if self.culler is not None:
             self.culler.cull(T_world_optical, self.K, self.width, self.height, self.near, self.far)
         h, w = self.height, self.width
