@@ -238,7 +238,7 @@ def test_property_sqrt_chi_square_triangle_inequality(v):
 @settings(max_examples=60, deadline=None)
 @given(
     X=hnp.arrays(np.float32, st.tuples(st.integers(0, 40), st.just(9)),
-                 elements=st.sampled_from([0.0, 1.0, 2.0, 0.5, 7.0, 1e-3, 100.0])),
+                 elements=st.sampled_from([0.0, 1.0, 2.0, 0.5, 7.0, float(np.float32(1e-3)), 100.0])),  # float32-exact
     Q=hnp.arrays(np.float32, st.tuples(st.integers(0, 5), st.just(9)), elements=st.floats(0, 10, width=32)),
     k=st.integers(1, 50),
     leaf=st.integers(1, 8),
