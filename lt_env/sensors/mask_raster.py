@@ -122,23 +122,7 @@ def _raster_triangle(win, f, oid, width, height, zb, ids):
     dzdx = ((z1 - z0) * (y2 - y0) - (z2 - z0) * (y1 - y0)) / area
     dzdy = ((z2 - z0) * (x1 - x0) - (z1 - z0) * (x2 - x0)) / area
     ax0, ax1, ax2 = -(y2 - y1), -(y0 - y2), -(y1 - y0)
-    if xmax - xmin < 4:  # narrow: testing every pixel is cheaper than finding the spans
-        for py in range(ymin, ymax + 1):
-            cy = py + 0.5
-            row = height - 1 - py
-            b0 = (x2 - x1) * (cy - y1) - ax0 * x1
-            b1 = (x0 - x2) * (cy - y2) - ax1 * x2
-            b2 = (x1 - x0) * (cy - y0) - ax2 * x0
-            zrow = z0 + dzdy * (cy - y0) - dzdx * x0
-            for px in range(xmin, xmax + 1):
-                cx = px + 0.5
-                if ax0 * cx + b0 < 0 or ax1 * cx + b1 < 0 or ax2 * cx + b2 < 0:
-                    continue
-                z = zrow + dzdx * cx
-                if z < zb[row, px]:
-                    zb[row, px] = z
-                    ids[row, px] = oid
-        return
+    narrow = xmax - xmin < 4  # then testing every pixel is cheaper than finding the spans
     # 1 / a for the span ends (their rounding is far inside the pixel of margin)
     r0 = 1.0 / ax0 if ax0 != 0 else 0.0
     r1 = 1.0 / ax1 if ax1 != 0 else 0.0
@@ -149,21 +133,23 @@ def _raster_triangle(win, f, oid, width, height, zb, ids):
         b0 = (x2 - x1) * (cy - y1) - ax0 * x1  # edge function i at centre x: ax_i * x + b_i
         b1 = (x0 - x2) * (cy - y2) - ax1 * x2
         b2 = (x1 - x0) * (cy - y0) - ax2 * x0
-        lo, hi = xmin - 0.5, xmax + 1.5
-        empty = False
-        for ax, bx, rx in ((ax0, b0, r0), (ax1, b1, r1), (ax2, b2, r2)):
-            if ax > 0:
-                lo = max(lo, -bx * rx)
-            elif ax < 0:
-                hi = min(hi, -bx * rx)
-            elif bx < 0:
-                empty = True
-        if empty or hi < lo:
-            continue
-        p0 = max(xmin, int(np.floor(lo - 0.5)) - 1)
-        p1 = min(xmax, int(np.ceil(hi - 0.5)) + 1)
-        q0 = int(np.ceil(lo - 0.5)) + 1  # from q0 to q1 every centre is inside by more than half a pixel
-        q1 = int(np.floor(hi - 0.5)) - 1
+        p0, p1, q0, q1 = xmin, xmax, xmax + 1, xmin - 1  # test pixels p0..p1 except q0..q1
+        if not narrow:
+            lo, hi = xmin - 0.5, xmax + 1.5
+            empty = False
+            for ax, bx, rx in ((ax0, b0, r0), (ax1, b1, r1), (ax2, b2, r2)):
+                if ax > 0:
+                    lo = max(lo, -bx * rx)
+                elif ax < 0:
+                    hi = min(hi, -bx * rx)
+                elif bx < 0:
+                    empty = True
+            if empty or hi < lo:
+                continue
+            p0 = max(xmin, int(np.floor(lo - 0.5)) - 1)
+            p1 = min(xmax, int(np.ceil(hi - 0.5)) + 1)
+            q0 = int(np.ceil(lo - 0.5)) + 1  # from q0 to q1 every centre is inside by more than half a pixel
+            q1 = int(np.floor(hi - 0.5)) - 1
         zrow = z0 + dzdy * (cy - y0) - dzdx * x0
         for px in range(p0, p1 + 1):
             cx = px + 0.5
