@@ -416,29 +416,34 @@ def test_people_are_dynamic_bodies_of_their_own(client) -> None:
     assert people[0]["id"] in set(w.mask_to_ids(seg).ravel().tolist())
 
 
+def _small_world_frames(**world_kwargs) -> tuple[list, list, int]:
+    """Two TinyRenderer views (rgb, depth, object ids) of the small scenario's seed-3 layout, built with
+    ``world_kwargs`` in a client of its own, its object table and its triangle count."""
+    views = [((0.0, -3.5, 1.2), (0.0, 0.0, 0.8)), ((-4.0, 2.0, 2.5), (2.0, -1.0, 0.5))]
+    c = p.connect(p.DIRECT)
+    try:
+        w = World(c, load_scenario("small"), **world_kwargs)
+        w.build()
+        w.reset(np.random.default_rng(3))
+        frames = []
+        for eye, target in views:
+            view = p.computeViewMatrix(eye, target, [0, 0, 1])
+            proj = p.computeProjectionMatrixFOV(60.0, 4 / 3, 0.05, 30.0)
+            _, _, rgb, depth, seg = p.getCameraImage(
+                80, 60, view, proj, renderer=p.ER_TINY_RENDERER, flags=SEG_FLAGS, physicsClientId=c
+            )
+            seg = np.reshape(np.asarray(seg, dtype=np.int32), (60, 80))
+            depth = np.reshape(np.asarray(depth, np.float32), (60, 80))
+            frames.append((np.asarray(rgb, np.uint8), depth, w.mask_to_ids(seg)))
+        return frames, _table(w), sum(w.n_triangles.values())
+    finally:
+        p.disconnect(c)
+
+
 def test_merged_statics_render_the_same_frames_and_masks() -> None:
     """``merge_static=True`` (static objects as multibody links) is only another body layout."""
-    views = [((0.0, -3.5, 1.2), (0.0, 0.0, 0.8)), ((-4.0, 2.0, 2.5), (2.0, -1.0, 0.5))]
-    out = []
-    for merge in (False, True):
-        c = p.connect(p.DIRECT)
-        try:
-            w = World(c, load_scenario("small"), merge_static=merge)
-            w.build()
-            w.reset(np.random.default_rng(3))
-            frames = []
-            for eye, target in views:
-                view = p.computeViewMatrix(eye, target, [0, 0, 1])
-                proj = p.computeProjectionMatrixFOV(60.0, 4 / 3, 0.05, 30.0)
-                _, _, rgb, depth, seg = p.getCameraImage(
-                    80, 60, view, proj, renderer=p.ER_TINY_RENDERER, flags=SEG_FLAGS, physicsClientId=c
-                )
-                seg = np.reshape(np.asarray(seg, dtype=np.int32), (60, 80))
-                frames.append((np.asarray(rgb, np.uint8), np.asarray(depth, np.float32), w.mask_to_ids(seg)))
-            out.append((frames, _table(w)))
-        finally:
-            p.disconnect(c)
-    (a, table_a), (b, table_b) = out
+    a, table_a, _ = _small_world_frames(merge_static=False)
+    b, table_b, _ = _small_world_frames(merge_static=True)
     assert table_a == table_b
     for (rgb_a, depth_a, ids_a), (rgb_b, depth_b, ids_b) in zip(a, b, strict=True):
         assert np.array_equal(rgb_a, rgb_b) and np.array_equal(depth_a, depth_b)
@@ -469,31 +474,11 @@ def test_merged_statics_spread_over_multibodies_of_127_links(tmp_path) -> None:
 
 def test_unsubdivided_meshes_render_the_same_scene_with_fewer_triangles() -> None:
     """``max_edge=math.inf`` (the EGL worlds) only drops TinyRenderer's mesh cells: same surfaces."""
-    views = [((0.0, -3.5, 1.2), (0.0, 0.0, 0.8)), ((-4.0, 2.0, 2.5), (2.0, -1.0, 0.5))]
-    out = []
-    for max_edge in (MAX_EDGE, math.inf):
-        c = p.connect(p.DIRECT)
-        try:
-            w = World(c, load_scenario("small"), max_edge=max_edge)
-            w.build()
-            w.reset(np.random.default_rng(3))
-            tris = sum(w.n_triangles.values())
-            frames = []
-            for eye, target in views:
-                view = p.computeViewMatrix(eye, target, [0, 0, 1])
-                proj = p.computeProjectionMatrixFOV(60.0, 4 / 3, 0.05, 30.0)
-                _, _, _, depth, seg = p.getCameraImage(
-                    80, 60, view, proj, renderer=p.ER_TINY_RENDERER, flags=SEG_FLAGS, physicsClientId=c
-                )
-                seg = np.reshape(np.asarray(seg, dtype=np.int32), (60, 80))
-                frames.append((np.reshape(np.asarray(depth, np.float64), (60, 80)), w.mask_to_ids(seg)))
-            out.append((tris, frames, _table(w)))
-        finally:
-            p.disconnect(c)
-    (tris_a, a, table_a), (tris_b, b, table_b) = out
+    a, table_a, tris_a = _small_world_frames(max_edge=MAX_EDGE)
+    b, table_b, tris_b = _small_world_frames(max_edge=math.inf)
     assert table_a == table_b
     assert tris_b < 0.9 * tris_a
-    for (depth_a, ids_a), (depth_b, ids_b) in zip(a, b, strict=True):
+    for (_, depth_a, ids_a), (_, depth_b, ids_b) in zip(a, b, strict=True):
         assert len(np.unique(ids_a)) > 5
         # Only where a silhouette crosses a pixel centre may the other triangulation decide otherwise.
         assert (ids_a != ids_b).mean() < 0.01
