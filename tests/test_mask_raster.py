@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pybullet as p
@@ -157,3 +159,27 @@ def test_absent_objects_are_not_drawn(world):
     world.hide(seen[0])
     after = raster.mask(PV, T)
     assert seen[0] not in after and (after != before).sum() > 0
+
+
+def test_the_robot_in_view_reads_minus_one():
+    """A camera that looks down at the base: the robot's pixels (from a seg render) are -1, the rest agrees
+    with the seg pass but on silhouettes."""
+    mounts = [{"name": "top", "xyz": [0.05, 0.0, 1.30], "pitch": math.radians(80.0)},
+              {"name": "bottom", "xyz": [0.35, 0.0, 0.5], "yaw": math.radians(180.0)}]
+    masks = {}
+    for source in ("render", "raster"):
+        env = gym.make("LTWarehouse-v0", mounts=mounts, mask_source=source, **SIZE)
+        try:
+            env.reset(seed=0)
+            *_, info = env.step([0.3, 0.0, 0.0])
+            masks[source] = info["ground_truth"]["masks"]
+            u = env.unwrapped
+            _, _, seg = u.cameras["top"].render(u.sessions.camera_pose("top"), None, True)
+            robot = (seg & ((1 << 24) - 1)) == u.robot.body
+        finally:
+            env.close()
+    assert robot.sum() > 1000
+    assert (masks["raster"]["top"][robot] == -1).all()
+    for cam, a in masks["render"].items():
+        d = a != masks["raster"][cam]
+        assert not (d & ~_edges(a)).any() and d.mean() < 1e-3
