@@ -23,10 +23,9 @@ _SNAP = 256.0  # llvmpipe's sub-pixel grid (8 bits)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def _object_to_clip(PV, pose, out):
-    """``out = PV @ T(pose)`` for a pose (x, y, z, qx, qy, qz, qw)."""
+def _rotation(pose, R):
+    """``R`` = the rotation matrix of a pose (x, y, z, qx, qy, qz, qw)."""
     x, y, z, w = pose[3], pose[4], pose[5], pose[6]
-    R = np.empty((3, 3))
     R[0, 0] = 1 - 2 * (y * y + z * z)
     R[0, 1] = 2 * (x * y - z * w)
     R[0, 2] = 2 * (x * z + y * w)
@@ -36,6 +35,11 @@ def _object_to_clip(PV, pose, out):
     R[2, 0] = 2 * (x * z - y * w)
     R[2, 1] = 2 * (y * z + x * w)
     R[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _object_to_clip(PV, R, pose, out):
+    """``out = PV @ [R t; 0 1]`` with t the pose's position."""
     for r in range(4):
         for c in range(3):
             out[r, c] = PV[r, 0] * R[0, c] + PV[r, 1] * R[1, c] + PV[r, 2] * R[2, c]
@@ -43,26 +47,12 @@ def _object_to_clip(PV, pose, out):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def _to_object_frame(p, pose):
-    """``R^T (p - t)``: world point ``p`` in the frame of an object at ``pose``."""
-    x, y, z, w = pose[3], pose[4], pose[5], pose[6]
-    dx, dy, dz = p[0] - pose[0], p[1] - pose[1], p[2] - pose[2]
-    return (
-        (1 - 2 * (y * y + z * z)) * dx + 2 * (x * y + z * w) * dy + 2 * (x * z - y * w) * dz,
-        2 * (x * y - z * w) * dx + (1 - 2 * (x * x + z * z)) * dy + 2 * (y * z + x * w) * dz,
-        2 * (x * z + y * w) * dx + 2 * (y * z - x * w) * dy + (1 - 2 * (x * x + y * y)) * dz,
-    )
-
-
-@nb.njit(cache=True, nogil=True, error_model="numpy")
-def _sphere_visible(PV, pose, sphere):
+def _sphere_visible(PV, R, pose, sphere):
     """Whether an object's bounding sphere (centre in its frame, radius) reaches into the frustum."""
-    x, y, z, w = pose[3], pose[4], pose[5], pose[6]
-    cx, cy, cz = sphere[0], sphere[1], sphere[2]
-    # world centre = R c + t
-    wx = (1 - 2 * (y * y + z * z)) * cx + 2 * (x * y - z * w) * cy + 2 * (x * z + y * w) * cz + pose[0]
-    wy = 2 * (x * y + z * w) * cx + (1 - 2 * (x * x + z * z)) * cy + 2 * (y * z - x * w) * cz + pose[1]
-    wz = 2 * (x * z - y * w) * cx + 2 * (y * z + x * w) * cy + (1 - 2 * (x * x + y * y)) * cz + pose[2]
+    c = sphere
+    wx = R[0, 0] * c[0] + R[0, 1] * c[1] + R[0, 2] * c[2] + pose[0]
+    wy = R[1, 0] * c[0] + R[1, 1] * c[1] + R[1, 2] * c[2] + pose[1]
+    wz = R[2, 0] * c[0] + R[2, 1] * c[1] + R[2, 2] * c[2] + pose[2]
     for a in range(3):  # planes w + clip_a >= 0 and w - clip_a >= 0 (Gribb-Hartmann)
         for sgn in (1.0, -1.0):
             nx = PV[3, 0] + sgn * PV[a, 0]
@@ -174,16 +164,25 @@ def rasterize_ids(PV, eye, poses, present, spheres, tris, planes, starts, width,
     zb[:] = np.inf
     ids[:] = -1
     M = np.empty((4, 4))
+    R = np.empty((3, 3))
     poly = np.empty((9, 4))
     tmp = np.empty((9, 4))
     win = np.empty((9, 3))
     drawn = 0
     for o in range(poses.shape[0]):
-        if not present[o] or starts[o] == starts[o + 1] or not _sphere_visible(PV, poses[o], spheres[o]):
+        if not present[o] or starts[o] == starts[o + 1]:
+            continue
+        pose = poses[o]
+        _rotation(pose, R)
+        if not _sphere_visible(PV, R, pose, spheres[o]):
             continue
         drawn += 1
-        _object_to_clip(PV, poses[o], M)
-        ex, ey, ez = _to_object_frame(eye, poses[o])
+        _object_to_clip(PV, R, pose, M)
+        # the eye in the object's frame, R^T (eye - t)
+        dx, dy, dz = eye[0] - pose[0], eye[1] - pose[1], eye[2] - pose[2]
+        ex = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+        ey = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+        ez = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
         for t in range(starts[o], starts[o + 1]):
             # clearly facing away (the exact test is the window-space one below): skip the projection
             pl = planes[t]
