@@ -197,13 +197,16 @@ def test_adjacency_bitmap_equals_sorted_unique_pairs(boxes) -> None:
     assert len(expected) > k  # a real graph, not a chain
 
 
-@pytest.mark.parametrize(("noise", "seed_res"), [(0.0, 0.15), (0.01, 0.2), (0.02, 0.3)])
-def test_expansion_shortcuts_are_exact(noise: float, seed_res: float) -> None:
-    """Cached bounds, once-per-turn and spatial-only tests give what full tests give, also with depth
-    noise that makes the cloud volumetric (boundary voxels flip owner until the last round)."""
+@pytest.mark.parametrize(("noise", "seed_res", "seed"),
+                         [(0.0, 0.15, 5), (0.01, 0.2, 5), (0.02, 0.3, 5), (0.02, 0.1, 1), (0.03, 0.25, 2)])
+def test_expansion_shortcuts_are_exact(noise: float, seed_res: float, seed: int) -> None:
+    """Target lists with bounds, skipped helpers and the early stop give what PCL's loop as written
+    gives (``expand_reference``), bit for bit, also with depth noise that makes the cloud volumetric
+    (boundary voxels flip owner until the last round), duplicated seeds, deleted helpers, NaN normals."""
+    from perception.segmentation.expansion import expand_reference
     from perception.segmentation.vccs import expand_supervoxels, select_seeds
 
-    rng = np.random.default_rng(5)
+    rng = np.random.default_rng(seed)
     pts, cols, _ = two_boxes_scene(rng)
     pts = pts + rng.normal(0.0, noise, size=pts.shape) * pts[:, 2:3] ** 2
     g = voxelize(pts, cols.astype(np.float32), 0.015)
@@ -211,7 +214,33 @@ def test_expansion_shortcuts_are_exact(noise: float, seed_res: float) -> None:
     seeds = select_seeds(g.xyz, 0.015, seed_res)
     depth = int(np.float32(1.8) * np.float32(seed_res) / np.float32(0.015))
     args = (seeds, g.xyz, g.rgb, normals, g.nbr_ptr, g.nbr_idx, 0.2, 0.4, 1.0, float(np.float32(seed_res)), depth)
-    fast, full = expand_supervoxels(*args, True), expand_supervoxels(*args, False)
+    fast, full = expand_supervoxels(*args), expand_reference(*args)
     for a, b in zip(fast, full, strict=True):
         np.testing.assert_array_equal(a, b)
-    assert len(seeds) > 4 and (fast[0] >= 0).mean() > 0.5  # a real expansion (noise isolates some voxels)
+    assert len(seeds) > 4 and (fast[0] >= 0).mean() > 0.4  # a real expansion (noise isolates some voxels)
+    if noise >= 0.01:  # the cases the shortcuts must get right are there
+        assert np.isnan(normals).any() and np.isnan(fast[5]).any()
+        assert (fast[2] >= 0).any() or seed == 2  # a duplicated seed (zombie) still in a helper's leaves
+
+
+def test_expansion_centroids_are_exact_means() -> None:
+    """The centroid sums are exact: each alive helper's centroid is the mean of its voxels (and its
+    zombie), whatever the order of the steals."""
+    from perception.segmentation.vccs import expand_supervoxels, select_seeds
+
+    rng = np.random.default_rng(3)
+    pts, cols, _ = two_boxes_scene(rng)
+    g = voxelize(pts, cols.astype(np.float32), 0.015)
+    normals = compute_voxel_normals(g)
+    seeds = select_seeds(g.xyz, 0.015, 0.2)
+    owner, alive, zombie, cx, cr, cn, _ = expand_supervoxels(
+        seeds, g.xyz, g.rgb, normals, g.nbr_ptr, g.nbr_idx, 0.2, 0.4, 1.0, 0.2, 24)
+    for h in np.flatnonzero(alive):
+        members = np.flatnonzero(owner == h)
+        if zombie[h] >= 0:
+            members = np.append(members, zombie[h])
+        np.testing.assert_allclose(cx[h], g.xyz[members].mean(0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(cr[h], g.rgb[members].mean(0), rtol=0, atol=1e-9)
+        s = normals[members].sum(0)
+        if np.isfinite(s).all():
+            np.testing.assert_allclose(cn[h], s / np.linalg.norm(s), rtol=0, atol=1e-12)

@@ -7,21 +7,13 @@ Followed from PCL's ``supervoxel_clustering.hpp`` (voxel grid, adjacency and nor
   seed/2 of it (duplicates kept, as PCL does);
 - distance: normal_importance * (1 - |n1.n2|) + color_importance * |rgb1 - rgb2| / 255
   + spatial_importance * |xyz1 - xyz2| / seed_resolution, rgb in 0..255;
-- expansion: int(1.8 * seed / voxel) - 1 rounds; each supervoxel in label order tests every neighbour
-  of every voxel it owns against its centroid (zero before the first update) and steals the voxel when
-  the distance is below the voxel's stored one; centroids are updated after each round, empty
-  supervoxels deleted.
+- expansion (``expansion``): int(1.8 * seed / voxel) - 1 rounds; each supervoxel in label order tests
+  every neighbour of every voxel it owns against its centroid (zero before the first update) and
+  steals the voxel when the distance is below the voxel's stored one; centroids are updated after each
+  round, empty supervoxels deleted. It skips, exactly, the tests that cannot succeed.
 
-Exact shortcuts keep PCL's result: only voxels with a neighbour of another owner can steal, so each
-supervoxel keeps a list of those; a supervoxel whose voxel set did not change since the start of the
-previous round is skipped (its test cannot succeed, stored distances only decrease); the loop stops
-after a round without any change; a spatial term alone at or above the stored distance ends a test;
-a voxel whose every test failed by a margin larger than its supervoxel's centroid has since moved
-(triangle inequality on each term, summed as a per-supervoxel drift) is not tested again until a
-neighbour leaves its supervoxel; a voxel next to several of a supervoxel's voxels is tested once per
-turn (same centroid, same stored distance). Seed search scans a neighbouring seed cell only when it
-can hold a nearer voxel (or one within the radius). Voxels no seed reaches keep label -1 (PCL's 0).
-Distances are in float64 (PCL: float32).
+Seed search scans a neighbouring seed cell only when it can hold a nearer voxel (or one within the
+radius). Voxels no seed reaches keep label -1 (PCL's 0). Distances are in float64 (PCL: float32).
 """
 
 from __future__ import annotations
@@ -32,12 +24,12 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
+from .expansion import expand_supervoxels
 from .voxel_grid import VoxelGrid, _morton, compute_voxel_normals, voxelize
 
 __all__ = ["VCCSResult", "expand_supervoxels", "select_seeds", "supervoxel_clustering"]
 
 _CELL_MARGIN = 1e-5  # m, seed cells: bound on key and float32 centre rounding in the pruning tests
-_BOUND_EPS = 1e-9  # safety margin over float64 round-off in the distances and the drift sums
 
 
 @dataclass
@@ -197,274 +189,6 @@ def select_seeds(xyz: np.ndarray, voxel_resolution: float, seed_resolution: floa
     min_points = np.float32(0.05) * radius * radius * np.float32(3.1415926536) / np.float32(vres * vres)
     keys, mort = _seed_keys(pts, mn, sres)
     return _seed_kernel(pts, keys, mort, np.argsort(mort), mn, sres, float(radius), float(min_points))
-
-
-# --------------------------------------------------------------------------------------------------
-# expansion
-
-
-@nb.njit(cache=True, inline="always")
-def _dist(cent, h, feat, n, wc, ws, wn, inv_seed):
-    """PCL ``voxelDataDistance`` between helper h's centroid and voxel n (rows: xyz, rgb, normal)."""
-    dx = cent[h, 0] - feat[n, 0]
-    dy = cent[h, 1] - feat[n, 1]
-    dz = cent[h, 2] - feat[n, 2]
-    dr = cent[h, 3] - feat[n, 3]
-    dg = cent[h, 4] - feat[n, 4]
-    db = cent[h, 5] - feat[n, 5]
-    spatial = np.sqrt(dx * dx + dy * dy + dz * dz) * inv_seed
-    colour = np.sqrt(dr * dr + dg * dg + db * db) / 255.0
-    normal = 1.0 - abs(cent[h, 6] * feat[n, 6] + cent[h, 7] * feat[n, 7] + cent[h, 8] * feat[n, 8])
-    return normal * wn + colour * wc + spatial * ws
-
-
-@nb.njit(cache=True)
-def _centroid_move(prev, cent, h, wc, ws, wn, inv_seed):
-    """Bound on how much a centroid change can lower any voxel's distance to it (triangle
-    inequality on each term; the normal term changes by at most |n_new - n_old| for a unit
-    voxel normal). NaN (a NaN normal) disables the bounds of this helper for good."""
-    sx = sr = sn = 0.0
-    for a in range(3):
-        sx += (cent[h, a] - prev[a]) ** 2
-        sr += (cent[h, 3 + a] - prev[3 + a]) ** 2
-        sn += (cent[h, 6 + a] - prev[6 + a]) ** 2
-    return ws * np.sqrt(sx) * inv_seed + wc * np.sqrt(sr) / 255.0 + wn * np.sqrt(sn)
-
-
-@nb.njit(cache=True, inline="always")
-def _push(pool_v, pool_next, head, h, v, used):
-    """Append voxel v to helper h's candidate list (a linked list in a pool the caller keeps large
-    enough: no reallocation here, which keeps the hot loops free of array reassignments)."""
-    pool_v[used] = v
-    pool_next[used] = head[h]
-    head[h] = used
-    return used + 1
-
-
-@nb.njit(cache=True)
-def _grow(pool_v, pool_next, used, need):
-    """Copies of the pool with room for at least ``need`` entries."""
-    cap = max(need, 2 * pool_v.shape[0])
-    bigger_v = np.empty(cap, np.int32)
-    bigger_n = np.empty(cap, np.int32)
-    bigger_v[:used] = pool_v[:used]
-    bigger_n[:used] = pool_next[:used]
-    return bigger_v, bigger_n
-
-
-@nb.njit(cache=True, inline="always")
-def _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next, head, used, bound):
-    """Move voxel n from helper g (-1: none) to h, keeping the foreign-neighbour counts and the
-    candidate lists (a voxel whose count becomes positive joins its owner's list). The cached test
-    bounds of n and of g's voxels beside it become invalid (n is a new test for them); the other
-    neighbours' bounds stay valid: they lose the test of n (h's voxels) or its stored distance only
-    dropped (everyone else's), so their least slack can only have grown."""
-    f = 0
-    bound[n] = -np.inf
-    for k in range(ptr[n], ptr[n + 1]):
-        m = idx[k]
-        if m == n:
-            continue
-        om = owner[m]
-        if om != h:
-            f += 1
-        if g >= 0 and om == g:
-            bound[m] = -np.inf  # n is a new test for m
-            foreign[m] += 1
-            if foreign[m] == 1:
-                used = _push(pool_v, pool_next, head, g, m, used)
-        elif om == h:
-            foreign[m] -= 1
-    owner[n] = h
-    foreign[n] = f
-    if f > 0:
-        used = _push(pool_v, pool_next, head, h, n, used)
-    return used
-
-
-@nb.njit(cache=True, inline="always")
-def _add(sums, h, sign, feat, n):
-    for a in range(9):
-        sums[h, a] += sign * feat[n, a]
-
-
-@nb.njit(cache=True, error_model="numpy")
-def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, prune=True):
-    """PCL ``createSupervoxelHelpers`` + ``expandSupervoxels``.
-
-    Only voxels with a neighbour their supervoxel does not own (``foreign`` > 0) can steal, so each
-    supervoxel keeps a candidate list of those; PCL's visiting order and stealing rule are unchanged.
-    ``prune=False`` computes every test in full (no cached bounds, repeated or partial tests): for
-    checking that those shortcuts do not change the result. Returns (owner per voxel, alive, zombie,
-    centroid xyz, rgb, normal, rounds).
-    """
-    nv = xyz.shape[0]
-    nh = seeds.shape[0]
-    owner = np.full(nv, -1, np.int32)
-    dist = np.full(nv, np.inf)
-    foreign = np.zeros(nv, np.int32)
-    zombie = np.full(nh, -1, np.int64)  # a duplicated seed stays in the earlier helper's leaf set
-    alive = np.ones(nh, np.bool_)
-    size = np.zeros(nh, np.int64)
-    sums = np.zeros((nh, 9))
-    feat = np.empty((nv, 9))
-    feat[:, :3] = xyz
-    feat[:, 3:6] = rgb
-    feat[:, 6:] = nrm
-    cent = np.zeros((nh, 9))  # PCL's helpers start with a zero centroid
-    last_change = np.zeros(nh, np.int64)
-    head = np.full(nh, -1, np.int64)
-    pool_v = np.empty(max(16, 4 * nv, 28 * nh), np.int32)  # seeding pushes at most 27 per seed
-    pool_next = np.empty(pool_v.shape[0], np.int32)
-    spare_v = np.empty(pool_v.shape[0], np.int32)  # the compaction's target, reused (fresh pages are slow)
-    spare_n = np.empty(pool_v.shape[0], np.int32)
-    used = 0
-    stamp = np.full(nv, -1, np.int64)
-    tested = np.full(nv, -1, np.int64)  # turn in which a voxel was last tested, and that test's slack
-    tslack = np.zeros(nv)
-    cand = np.empty(nv + 1, np.int64)
-    turn = 0
-    inv_seed = 1.0 / seed_res
-    bound = np.full(nv, -np.inf)  # per owned voxel: least (test distance - stored distance) + drift
-    drift = np.zeros(nh)  # per helper: summed bounds on how much any distance to it has dropped
-    prev = np.empty(9)
-    max_deg = 1
-    for v in range(nv):
-        max_deg = max(max_deg, ptr[v + 1] - ptr[v])
-    nbr = np.empty(max_deg, np.int32)  # the neighbours of one candidate that its helper does not own
-    for h in range(nh):
-        n = seeds[h]
-        g = owner[n]
-        if g >= 0:
-            zombie[g] = n  # g keeps n in its leaf set (and sums) although h owns it now
-        used = _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next, head, used, bound)
-        size[h] += 1
-        _add(sums, h, 1.0, feat, n)
-
-    rounds = 0
-    for it in range(1, depth):
-        changed = False
-        for h in range(nh):
-            if not alive[h]:
-                continue
-            if it >= 3 and last_change[h] < it - 1:
-                continue  # same leaves and centroid as in the previous round: no steal possible
-            turn += 1
-            m_c = 0
-            n_foreign = 27  # foreign neighbours of the candidates (27: room for the zombie's)
-            e = head[h]
-            head[h] = -1
-            while e >= 0:
-                v = pool_v[e]
-                e = pool_next[e]
-                if owner[v] == h and foreign[v] > 0 and stamp[v] != turn:
-                    stamp[v] = turn
-                    cand[m_c] = v
-                    m_c += 1
-                    n_foreign += foreign[v]
-            if zombie[h] >= 0 and stamp[zombie[h]] != turn:
-                cand[m_c] = zombie[h]
-                m_c += 1
-            # room for this turn: at most n_foreign steals, each pushing the stolen voxel and those of the
-            # loser's voxels beside it that become foreign (each at most once per turn: h's steals only
-            # raise the counts of other helpers' voxels), then the survivors
-            n_foreign = min(n_foreign, nv)
-            need = used + n_foreign + min(26 * n_foreign, nv) + m_c
-            if need > pool_v.shape[0]:
-                pool_v, pool_next = _grow(pool_v, pool_next, used, need)
-            for j in range(m_c):
-                v = cand[j]
-                own = owner[v] == h  # False for the zombie: no cached bound
-                if prune and own and bound[v] - drift[h] > _BOUND_EPS:
-                    continue  # every test of v fails by more than h's centroid has moved since
-                slack = np.inf
-                # collected first without branches (owner[n] != h is unpredictable); only the tested voxel
-                # can change owner in this loop and it is not listed twice, so the list stays exact
-                c = 0
-                for k in range(ptr[v], ptr[v + 1]):
-                    n = idx[k]
-                    nbr[c] = n
-                    c += owner[n] != h
-                for q in range(c):
-                    n = nbr[q]
-                    if prune and tested[n] == turn:  # failed earlier this turn: same outcome
-                        slack = min(slack, tslack[n])
-                        continue
-                    tested[n] = turn
-                    dx = cent[h, 0] - feat[n, 0]
-                    dy = cent[h, 1] - feat[n, 1]
-                    dz = cent[h, 2] - feat[n, 2]
-                    spatial = np.sqrt(dx * dx + dy * dy + dz * dz) * inv_seed * ws
-                    if prune and spatial >= dist[n]:
-                        tslack[n] = spatial - dist[n]
-                        slack = min(slack, tslack[n])
-                        continue  # the other terms are >= 0 (or NaN): no steal, as with the full sum
-                    d = _dist(cent, h, feat, n, wc, ws, wn, inv_seed)
-                    if not d < dist[n]:
-                        # NaN: no bound (a NaN centroid normal may become finite)
-                        tslack[n] = d - dist[n] if d == d else -np.inf
-                        slack = min(slack, tslack[n])
-                        continue
-                    slack = -np.inf
-                    dist[n] = d
-                    g = owner[n]
-                    used = _take(n, g, h, owner, foreign, ptr, idx, pool_v, pool_next, head, used, bound)
-                    if g >= 0:
-                        size[g] -= 1
-                        last_change[g] = it
-                        _add(sums, g, -1.0, feat, n)
-                    if zombie[h] == n:
-                        zombie[h] = -1  # already counted in h's sums
-                    else:
-                        size[h] += 1
-                        _add(sums, h, 1.0, feat, n)
-                    last_change[h] = it
-                    changed = True
-                if own and owner[v] == h and slack > -np.inf:
-                    bound[v] = slack + drift[h]
-            for j in range(m_c):  # survivors stay candidates
-                v = cand[j]
-                if owner[v] == h and foreign[v] > 0:
-                    used = _push(pool_v, pool_next, head, h, v, used)
-        # PCL updateCentroid for the helpers whose leaves changed; empty ones are deleted
-        for h in range(nh):
-            if not alive[h] or (it >= 2 and last_change[h] != it):
-                continue
-            if size[h] == 0:
-                alive[h] = False
-                continue
-            for a in range(9):
-                prev[a] = cent[h, a]
-            for a in range(6):
-                cent[h, a] = sums[h, a] / size[h]
-            ln = np.sqrt(sums[h, 6] ** 2 + sums[h, 7] ** 2 + sums[h, 8] ** 2)
-            for a in range(6, 9):  # Eigen's normalize() leaves a zero vector alone; NaN stays NaN
-                cent[h, a] = sums[h, a] / ln if ln > 0 else sums[h, a]
-            drift[h] += _centroid_move(prev, cent, h, wc, ws, wn, inv_seed)
-        rounds = it
-        if used > 8 * nv + 1024:  # compact the candidate pool
-            live = 0
-            for e in range(used):
-                v = pool_v[e]
-                live += owner[v] >= 0 and foreign[v] > 0
-            if spare_v.shape[0] < 2 * live:
-                spare_v = np.empty(max(2 * spare_v.shape[0], 2 * live), np.int32)
-                spare_n = np.empty(spare_v.shape[0], np.int32)
-            new_v, new_n = spare_v, spare_n
-            u2 = 0
-            for h in range(nh):
-                e = head[h]
-                head[h] = -1
-                while e >= 0:
-                    v = pool_v[e]
-                    e = pool_next[e]
-                    if owner[v] == h and foreign[v] > 0:
-                        u2 = _push(new_v, new_n, head, h, v, u2)
-            spare_v, spare_n = pool_v, pool_next
-            pool_v, pool_next, used = new_v, new_n, u2
-        if not changed and it >= 2:
-            break
-    return owner, alive, zombie, cent[:, :3].copy(), cent[:, 3:6].copy(), cent[:, 6:].copy(), rounds
 
 
 @nb.njit(cache=True)

@@ -1,0 +1,520 @@
+"""VCCS expansion (PCL 1.13 ``createSupervoxelHelpers`` + ``expandSupervoxels``), exact but lazy.
+
+PCL: each round every supervoxel helper, in label order, tests every neighbour of every voxel in its leaf
+set against its centroid (zero before the first update) and steals the voxel when the distance is below
+the voxel's stored one; new voxels join the leaf set after the helper's turn; centroids are updated
+after each round and empty helpers deleted. A seed voxel taken by a later helper stays in the earlier
+helper's leaf set (a "zombie"). ``expand_reference`` computes exactly that.
+
+``expand_supervoxels`` gives the same result with less work:
+
+- per helper a list of its *targets*, the voxels it does not own next to one it does, each with a bound:
+  the helper's drift (summed triangle-inequality bounds on how far its centroid moved) at which the last
+  failed test could first succeed. Stored distances only drop, so a target is tested only once its
+  helper's drift has caught up with the bound. Lists may hold stale targets (no longer next to the
+  helper): a test that would steal one first checks the adjacency;
+- a helper whose leaves did not change since the start of the previous round is skipped;
+- the loop stops after a round without any change;
+- centroid sums are kept exactly in integers (features on a power-of-two grid; non-finite features
+  counted apart, so a NaN normal leaves a centroid when its voxel does, as in PCL's recomputed sums),
+  which makes the result independent of the order in which voxels are visited.
+
+Distances are in float64 (PCL: float32).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+__all__ = ["expand_reference", "expand_supervoxels"]
+
+_BOUND_EPS = 1e-9  # margin over float64 round-off in the distances and the drift sums
+_SLOTS = 4  # per voxel: the helpers whose target lists are recorded to hold it
+
+
+@nb.njit(cache=True, error_model="numpy")
+def fixed_point_scales(xyz, rgb, nrm):
+    """Grids for exact integer centroid sums: per feature (xyz, rgb, normal) a power of two such that no
+    sum of all voxels' finite values overflows."""
+    nv = xyz.shape[0]
+    scale = np.ones(3)
+    n_exp = math.frexp(float(nv + 1))[1]  # nv + 1 < 2**n_exp
+    for gi in range(3):
+        f = xyz if gi == 0 else (rgb if gi == 1 else nrm)
+        m = 0.0
+        for v in range(nv):
+            a, b, c = f[v, 0], f[v, 1], f[v, 2]
+            if np.isfinite(a) and np.isfinite(b) and np.isfinite(c):
+                m = max(m, abs(a), abs(b), abs(c))
+        e = 61 - n_exp - (math.frexp(m)[1] if m > 0 else 0)  # |value * scale| < 2**(61 - n_exp)
+        scale[gi] = math.ldexp(1.0, min(e, 60))
+    return scale
+
+
+@nb.njit(cache=True, inline="always")
+def _qsum(sums, nbad, h, sign, xyz, rgb, nrm, scale, v):
+    """Add (sign 1) or remove (-1) voxel v's features in h's exact sums; a group with a non-finite value
+    is counted in ``nbad`` instead."""
+    for gi in range(3):
+        f = xyz if gi == 0 else (rgb if gi == 1 else nrm)
+        a, b, c = f[v, 0], f[v, 1], f[v, 2]
+        if np.isfinite(a) and np.isfinite(b) and np.isfinite(c):
+            sums[h, 3 * gi] += sign * np.int64(np.rint(a * scale[gi]))
+            sums[h, 3 * gi + 1] += sign * np.int64(np.rint(b * scale[gi]))
+            sums[h, 3 * gi + 2] += sign * np.int64(np.rint(c * scale[gi]))
+        else:
+            nbad[h, gi] += sign
+
+
+@nb.njit(cache=True)
+def _centroid(sums, nbad, size, scale, cent, h):
+    """PCL ``updateCentroid``: mean xyz and rgb, normalised normal sum (Eigen's ``normalize`` leaves a
+    zero vector alone); NaN for a group with any non-finite voxel value."""
+    for gi in range(2):
+        for a in range(3 * gi, 3 * gi + 3):
+            cent[h, a] = np.nan if nbad[h, gi] else (sums[h, a] / scale[gi]) / size[h]
+    ln = 0.0
+    for a in range(6, 9):
+        ln += (sums[h, a] / scale[2]) ** 2
+    ln = np.sqrt(ln)
+    for a in range(6, 9):
+        s = sums[h, a] / scale[2]
+        cent[h, a] = np.nan if nbad[h, 2] else (s / ln if ln > 0 else s)
+
+
+@nb.njit(cache=True)
+def _dist(cent, h, xyz, rgb, nrm, n, wc, ws, wn, inv_seed):
+    """PCL ``voxelDataDistance`` between helper h's centroid (xyz, rgb, normal) and voxel n."""
+    dx = cent[h, 0] - xyz[n, 0]
+    dy = cent[h, 1] - xyz[n, 1]
+    dz = cent[h, 2] - xyz[n, 2]
+    dr = cent[h, 3] - rgb[n, 0]
+    dg = cent[h, 4] - rgb[n, 1]
+    db = cent[h, 5] - rgb[n, 2]
+    spatial = np.sqrt(dx * dx + dy * dy + dz * dz) * inv_seed
+    colour = np.sqrt(dr * dr + dg * dg + db * db) / 255.0
+    normal = 1.0 - abs(cent[h, 6] * nrm[n, 0] + cent[h, 7] * nrm[n, 1] + cent[h, 8] * nrm[n, 2])
+    return normal * wn + colour * wc + spatial * ws
+
+
+@nb.njit(cache=True)
+def _centroid_move(prev, cent, h, wc, ws, wn, inv_seed):
+    """Bound on how much a centroid change can lower any voxel's distance to it (triangle inequality on
+    each term; the normal term changes by at most |n_new - n_old| for a unit voxel normal). NaN (a NaN
+    normal) disables the bounds of this helper for good."""
+    sx = sr = sn = 0.0
+    for a in range(3):
+        sx += (cent[h, a] - prev[a]) ** 2
+        sr += (cent[h, 3 + a] - prev[3 + a]) ** 2
+        sn += (cent[h, 6 + a] - prev[6 + a]) ** 2
+    return ws * np.sqrt(sx) * inv_seed + wc * np.sqrt(sr) / 255.0 + wn * np.sqrt(sn)
+
+
+@nb.njit(cache=True)
+def _try_list(lst, alive, k, h):
+    """Record that h's target list holds k; False if it already does. With every slot taken the entry is
+    still made, unrecorded: a duplicate costs a visit, a missing target would change the result."""
+    free = -1
+    for s in range(lst.shape[1]):
+        x = lst[k, s]
+        if x == h:
+            return False
+        if free < 0 and (x < 0 or not alive[x]):
+            free = s
+    if free >= 0:
+        lst[k, free] = h
+    return True
+
+
+@nb.njit(cache=True)
+def _unlist(lst, k, h):
+    for s in range(lst.shape[1]):
+        if lst[k, s] == h:
+            lst[k, s] = -1
+
+
+@nb.njit(cache=True)
+def _push(pv, pn, phead, plen, g, v, pused):
+    pv[pused] = v
+    pn[pused] = phead[g]
+    phead[g] = pused
+    plen[g] += 1
+    return pused + 1
+
+
+# The turn's hot loop is written out by hand: numba's calls and inlined helpers there cost array
+# reference counting per iteration.
+@nb.njit(cache=True, error_model="numpy")
+def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, newt, owner, dist, zombie,
+          alive, size, sums, nbad, scale, xyz, rgb, nrm, cent, last_change, lst, stolen, tested, tslack, drift,
+          ptr, idx, wc, ws, wn, inv_seed):
+    """Helper h's turn: its pending targets and its list's due ones are tested, the others kept; the list
+    is rewritten at ``used`` (the caller reserved the room). Returns (used, pused, changed)."""
+    changed = False
+    zt = zombie[h]  # a leaf for the whole turn, even if h steals it back in it
+    out0 = used
+    n_new = 0
+    e = phead[h]
+    phead[h] = -1
+    plen[h] = 0
+    j = seg0[h]
+    j_end = j + segn[h]
+    dh = drift[h]
+    while True:
+        if e >= 0:
+            v = pv[e]
+            thr = -np.inf
+            e = pn[e]
+        elif j < j_end:
+            v = tv[j]
+            thr = tt[j]
+            j += 1
+        else:
+            break
+        if thr - dh > _BOUND_EPS:
+            tv[used] = v
+            tt[used] = thr
+            used += 1
+            continue
+        if owner[v] == h:
+            for s_ in range(lst.shape[1]):
+                if lst[v, s_] == h:
+                    lst[v, s_] = -1
+            continue
+        if tested[v] == turn:  # an unrecorded duplicate: same test
+            tv[used] = v
+            tt[used] = tslack[v] + dh
+            used += 1
+            continue
+        tested[v] = turn
+        dx = cent[h, 0] - xyz[v, 0]
+        dy = cent[h, 1] - xyz[v, 1]
+        dz = cent[h, 2] - xyz[v, 2]
+        spatial = np.sqrt(dx * dx + dy * dy + dz * dz) * inv_seed * ws
+        dv = dist[v]
+        if spatial >= dv:  # the other terms are >= 0 (or NaN): no steal, as with the full sum
+            tslack[v] = spatial - dv
+            tv[used] = v
+            tt[used] = tslack[v] + dh
+            used += 1
+            continue
+        dr = cent[h, 3] - rgb[v, 0]
+        dg = cent[h, 4] - rgb[v, 1]
+        db = cent[h, 5] - rgb[v, 2]
+        colour = np.sqrt(dr * dr + dg * dg + db * db) / 255.0
+        normal = 1.0 - abs(cent[h, 6] * nrm[v, 0] + cent[h, 7] * nrm[v, 1] + cent[h, 8] * nrm[v, 2])
+        d = normal * wn + colour * wc + spatial
+        if not d < dv:
+            tslack[v] = d - dv if d == d else -np.inf  # NaN: no bound (a NaN normal may leave)
+            tv[used] = v
+            tt[used] = tslack[v] + dh
+            used += 1
+            continue
+        # next to a voxel h owned at the turn's start (2), or only to ones it stole in it (1)?
+        adj = 0
+        for k in range(ptr[v], ptr[v + 1]):
+            m = idx[k]
+            if m == zt:
+                adj = 2
+                break
+            if owner[m] == h:
+                if stolen[m] != turn:
+                    adj = 2
+                    break
+                adj = 1
+        if adj < 2:
+            tslack[v] = -np.inf
+            if adj == 1:  # a target from the next turn on
+                tv[used] = v
+                tt[used] = -np.inf
+                used += 1
+            else:
+                for s_ in range(lst.shape[1]):
+                    if lst[v, s_] == h:
+                        lst[v, s_] = -1
+            continue
+        dist[v] = d
+        g = owner[v]
+        owner[v] = h
+        stolen[v] = turn
+        for s_ in range(lst.shape[1]):
+            if lst[v, s_] == h:
+                lst[v, s_] = -1
+        if g >= 0:
+            size[g] -= 1
+            last_change[g] = it
+            _qsum(sums, nbad, g, -1, xyz, rgb, nrm, scale, v)
+            # v is now a target of g (it has g's voxels beside it, or is g's zombie)
+            rec = True
+            free = -1
+            for s_ in range(lst.shape[1]):
+                x = lst[v, s_]
+                if x == g:
+                    rec = False
+                    break
+                if free < 0 and (x < 0 or not alive[x]):
+                    free = s_
+            if rec:
+                if free >= 0:
+                    lst[v, free] = g
+                pv[pused] = v
+                pn[pused] = phead[g]
+                phead[g] = pused
+                plen[g] += 1
+                pused += 1
+        if zombie[h] == v:
+            zombie[h] = -1  # already in h's sums
+        else:
+            size[h] += 1
+            _qsum(sums, nbad, h, 1, xyz, rgb, nrm, scale, v)
+        last_change[h] = it
+        changed = True
+        for k in range(ptr[v], ptr[v + 1]):  # v's other neighbours: h's targets from the next turn on
+            m = idx[k]
+            if owner[m] == h:
+                continue
+            rec = True
+            free = -1
+            for s_ in range(lst.shape[1]):
+                x = lst[m, s_]
+                if x == h:
+                    rec = False
+                    break
+                if free < 0 and (x < 0 or not alive[x]):
+                    free = s_
+            if rec:
+                if free >= 0:
+                    lst[m, free] = h
+                newt[n_new] = m
+                n_new += 1
+    for a in range(n_new):
+        tv[used] = newt[a]
+        tt[used] = -np.inf
+        used += 1
+    seg0[h] = out0
+    segn[h] = used - out0
+    return used, pused, changed
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):
+    nv = xyz.shape[0]
+    nh = seeds.shape[0]
+    scale = fixed_point_scales(xyz, rgb, nrm)
+    owner = np.full(nv, -1, np.int32)
+    dist = np.full(nv, np.inf)
+    zombie = np.full(nh, -1, np.int64)
+    alive = np.ones(nh, np.bool_)
+    size = np.zeros(nh, np.int64)
+    sums = np.zeros((nh, 9), np.int64)
+    nbad = np.zeros((nh, 3), np.int64)
+    cent = np.zeros((nh, 9))  # PCL's helpers start with a zero centroid
+    last_change = np.zeros(nh, np.int64)
+    lst = np.full((nv, _SLOTS), -1, np.int32)
+    stolen = np.full(nv, -1, np.int32)  # turn in which a voxel was last stolen
+    tested = np.full(nv, -1, np.int32)  # turn in which a voxel was last tested, and that test's slack
+    tslack = np.zeros(nv)
+    inv_seed = 1.0 / seed_res
+    drift = np.zeros(nh)
+    prev = np.empty(9)
+    # target lists: helper h's is (tv, tt)[seg0[h]:seg0[h] + segn[h]], voxel and bound; each turn writes
+    # it anew at the end of the pool, which is compacted when mostly dead
+    cap = max(1024, 4 * nv)
+    tv = np.empty(cap, np.int32)
+    tt = np.empty(cap)
+    sv = np.empty(cap, np.int32)
+    st = np.empty(cap)
+    seg0 = np.zeros(nh, np.int64)
+    segn = np.zeros(nh, np.int64)
+    used = 0
+    # pending targets (due at once) per helper, linked lists: voxels it lost, and those of its seeding
+    pv = np.empty(max(1024, nv, 28 * nh), np.int32)
+    pn = np.empty(pv.shape[0], np.int32)
+    phead = np.full(nh, -1, np.int64)
+    plen = np.zeros(nh, np.int64)
+    pused = 0
+    newt = np.empty(1024, np.int32)
+    for h in range(nh):
+        n = seeds[h]
+        g = owner[n]
+        if g >= 0:
+            zombie[g] = n  # g keeps n in its leaf set (and sums) although h owns it now
+            if _try_list(lst, alive, n, g):
+                pused = _push(pv, pn, phead, plen, g, n, pused)
+        owner[n] = h
+        _unlist(lst, n, h)
+        size[h] += 1
+        _qsum(sums, nbad, h, 1, xyz, rgb, nrm, scale, n)
+        for k in range(ptr[n], ptr[n + 1]):
+            m = idx[k]
+            if owner[m] != h and _try_list(lst, alive, m, h):
+                pused = _push(pv, pn, phead, plen, h, m, pused)
+    rounds = 0
+    turn = 0
+    for it in range(1, depth):
+        changed = False
+        for h in range(nh):
+            if not alive[h]:
+                continue
+            if it >= 3 and last_change[h] < it - 1:
+                continue  # same leaves and centroid as in the previous round: no steal possible
+            turn += 1
+            # room: the list and pending rewritten, <= 26 new targets and 1 lost voxel per steal
+            m_in = segn[h] + plen[h]
+            n_new = min(26 * m_in, 26 * nv) + 1
+            if used + m_in + n_new > tv.shape[0]:
+                c2 = max(used + m_in + n_new, 2 * tv.shape[0])
+                a2 = np.empty(c2, np.int32)
+                b2 = np.empty(c2)
+                a2[:used] = tv[:used]
+                b2[:used] = tt[:used]
+                tv, tt = a2, b2
+                sv = np.empty(c2, np.int32)
+                st = np.empty(c2)
+            if pused + m_in + 1 > pv.shape[0]:
+                pv = np.concatenate((pv, np.empty(pused + m_in + 1, np.int32)))
+                pn = np.concatenate((pn, np.empty(pused + m_in + 1, np.int32)))
+            if newt.shape[0] < n_new:
+                newt = np.empty(max(n_new, 2 * newt.shape[0]), np.int32)
+            used, pused, ch = _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, newt,
+                                    owner, dist, zombie, alive, size, sums, nbad, scale, xyz, rgb, nrm, cent,
+                                    last_change, lst, stolen, tested, tslack, drift, ptr, idx, wc, ws, wn,
+                                    inv_seed)
+            if ch:
+                changed = True
+        # PCL updateCentroid for the helpers whose leaves changed; empty ones are deleted
+        for h in range(nh):
+            if not alive[h] or (it >= 2 and last_change[h] != it):
+                continue
+            if size[h] == 0:
+                alive[h] = False
+                phead[h] = -1
+                segn[h] = 0
+                continue
+            for a in range(9):
+                prev[a] = cent[h, a]
+            _centroid(sums, nbad, size, scale, cent, h)
+            drift[h] += _centroid_move(prev, cent, h, wc, ws, wn, inv_seed)
+        rounds = it
+        live = 0
+        for h in range(nh):
+            live += segn[h]
+        if used > 3 * live + 1024:  # compact the lists
+            u2 = 0
+            for h in range(nh):
+                a0 = seg0[h]
+                seg0[h] = u2
+                for r in range(a0, a0 + segn[h]):
+                    sv[u2] = tv[r]
+                    st[u2] = tt[r]
+                    u2 += 1
+            tv, sv = sv, tv
+            tt, st = st, tt
+            used = u2
+        if pused > pv.shape[0] // 2:  # compact the pending lists
+            p2v = np.empty(pv.shape[0], np.int32)
+            p2n = np.empty(pv.shape[0], np.int32)
+            u2 = 0
+            for h in range(nh):
+                e = phead[h]
+                phead[h] = -1
+                while e >= 0:
+                    p2v[u2] = pv[e]
+                    p2n[u2] = phead[h]
+                    phead[h] = u2
+                    u2 += 1
+                    e = pn[e]
+            pv, pn, pused = p2v, p2n, u2
+        if not changed and it >= 2:
+            break
+    return owner, alive, zombie, cent[:, :3].copy(), cent[:, 3:6].copy(), cent[:, 6:].copy(), rounds
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _reference(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):
+    nv = xyz.shape[0]
+    nh = seeds.shape[0]
+    scale = fixed_point_scales(xyz, rgb, nrm)
+    owner = np.full(nv, -1, np.int32)
+    dist = np.full(nv, np.inf)
+    zombie = np.full(nh, -1, np.int64)
+    alive = np.ones(nh, np.bool_)
+    size = np.zeros(nh, np.int64)
+    sums = np.zeros((nh, 9), np.int64)
+    nbad = np.zeros((nh, 3), np.int64)
+    cent = np.zeros((nh, 9))
+    inv_seed = 1.0 / seed_res
+    for h in range(nh):
+        n = seeds[h]
+        g = owner[n]
+        if g >= 0:
+            zombie[g] = n
+        owner[n] = h
+        size[h] += 1
+        _qsum(sums, nbad, h, 1, xyz, rgb, nrm, scale, n)
+    leaves = np.empty(nv + 1, np.int64)
+    rounds = 0
+    for it in range(1, depth):
+        changed = False
+        for h in range(nh):
+            if not alive[h]:
+                continue
+            nl = 0  # the leaf set at the turn's start
+            for v in range(nv):
+                if owner[v] == h:
+                    leaves[nl] = v
+                    nl += 1
+            if zombie[h] >= 0:
+                leaves[nl] = zombie[h]
+                nl += 1
+            for j in range(nl):
+                v = leaves[j]
+                for k in range(ptr[v], ptr[v + 1]):
+                    n = idx[k]
+                    if owner[n] == h:
+                        continue
+                    d = _dist(cent, h, xyz, rgb, nrm, n, wc, ws, wn, inv_seed)
+                    if d < dist[n]:
+                        dist[n] = d
+                        g = owner[n]
+                        owner[n] = h
+                        if g >= 0:
+                            size[g] -= 1
+                            _qsum(sums, nbad, g, -1, xyz, rgb, nrm, scale, n)
+                        if zombie[h] == n:
+                            zombie[h] = -1
+                        else:
+                            size[h] += 1
+                            _qsum(sums, nbad, h, 1, xyz, rgb, nrm, scale, n)
+                        changed = True
+        for h in range(nh):
+            if not alive[h]:
+                continue
+            if size[h] == 0:
+                alive[h] = False
+                continue
+            _centroid(sums, nbad, size, scale, cent, h)
+        rounds = it
+        if not changed and it >= 2:  # a fixed point: every later round is the same
+            break
+    return owner, alive, zombie, cent[:, :3].copy(), cent[:, 3:6].copy(), cent[:, 6:].copy(), rounds
+
+
+def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, prune=True):
+    """VCCS expansion of the seeds over the voxel graph (CSR ``ptr``/``idx``, self included).
+
+    Returns (owner helper per voxel or -1, alive per helper, zombie voxel per helper or -1, centroid xyz,
+    rgb, normal per helper, rounds run). ``prune=False`` runs ``expand_reference``, PCL's loop as written.
+    """
+    c = np.ascontiguousarray
+    return (_expand if prune else _reference)(c(seeds, np.int64), c(xyz, np.float64), c(rgb, np.float64),
+                                               c(nrm, np.float64), c(ptr, np.int64), c(idx, np.int32),
+                                               float(wc), float(ws), float(wn), float(seed_res), int(depth))
+
+
+def expand_reference(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):
+    """PCL's expansion loop as written (every leaf tests every neighbour every round): slow, for checks."""
+    return expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, prune=False)
