@@ -32,7 +32,7 @@ import numpy as np
 __all__ = ["expand_reference", "expand_supervoxels"]
 
 _BOUND_EPS = 1e-9  # margin over float64 round-off in the distances and the drift sums
-_SLOTS = 4  # per voxel: the helpers whose target lists are recorded to hold it
+_SLOTS = 4  # per voxel: the helpers whose target lists are recorded to hold it (int16 if they fit)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -118,7 +118,7 @@ def _try_list(lst, alive, k, h):
     """Record that h's target list holds k; False if it already does. With every slot taken the entry is
     still made, unrecorded: a duplicate costs a visit, a missing target would change the result."""
     free = -1
-    for s in range(lst.shape[1]):
+    for s in range(_SLOTS):
         x = lst[k, s]
         if x == h:
             return False
@@ -131,7 +131,7 @@ def _try_list(lst, alive, k, h):
 
 @nb.njit(cache=True)
 def _unlist(lst, k, h):
-    for s in range(lst.shape[1]):
+    for s in range(_SLOTS):
         if lst[k, s] == h:
             lst[k, s] = -1
 
@@ -180,7 +180,7 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, new
             used += 1
             continue
         if owner[v] == h:
-            for s_ in range(lst.shape[1]):
+            for s_ in range(_SLOTS):
                 if lst[v, s_] == h:
                     lst[v, s_] = -1
             continue
@@ -232,7 +232,7 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, new
                 tt[used] = -np.inf
                 used += 1
             else:
-                for s_ in range(lst.shape[1]):
+                for s_ in range(_SLOTS):
                     if lst[v, s_] == h:
                         lst[v, s_] = -1
             continue
@@ -240,7 +240,7 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, new
         g = owner[v]
         owner[v] = h
         stolen[v] = turn
-        for s_ in range(lst.shape[1]):
+        for s_ in range(_SLOTS):
             if lst[v, s_] == h:
                 lst[v, s_] = -1
         if g >= 0:
@@ -250,7 +250,7 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, new
             # v is now a target of g (it has g's voxels beside it, or is g's zombie)
             rec = True
             free = -1
-            for s_ in range(lst.shape[1]):
+            for s_ in range(_SLOTS):
                 x = lst[v, s_]
                 if x == g:
                     rec = False
@@ -278,7 +278,7 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, new
                 continue
             rec = True
             free = -1
-            for s_ in range(lst.shape[1]):
+            for s_ in range(_SLOTS):
                 x = lst[m, s_]
                 if x == h:
                     rec = False
@@ -300,7 +300,7 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, new
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):
+def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, lst):
     nv = xyz.shape[0]
     nh = seeds.shape[0]
     scale = fixed_point_scales(xyz, rgb, nrm)
@@ -313,7 +313,6 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):
     nbad = np.zeros((nh, 3), np.int64)
     cent = np.zeros((nh, 9))  # PCL's helpers start with a zero centroid
     last_change = np.zeros(nh, np.int64)
-    lst = np.full((nv, _SLOTS), -1, np.int32)
     stolen = np.full(nv, -1, np.int32)  # turn in which a voxel was last stolen
     tested = np.full(nv, -1, np.int32)  # turn in which a voxel was last tested, and that test's slack
     tslack = np.zeros(nv)
@@ -510,9 +509,12 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
     rgb, normal per helper, rounds run). ``prune=False`` runs ``expand_reference``, PCL's loop as written.
     """
     c = np.ascontiguousarray
-    return (_expand if prune else _reference)(c(seeds, np.int64), c(xyz, np.float64), c(rgb, np.float64),
-                                               c(nrm, np.float64), c(ptr, np.int64), c(idx, np.int32),
-                                               float(wc), float(ws), float(wn), float(seed_res), int(depth))
+    a = (c(seeds, np.int64), c(xyz, np.float64), c(rgb, np.float64), c(nrm, np.float64), c(ptr, np.int64),
+         c(idx, np.int32), float(wc), float(ws), float(wn), float(seed_res), int(depth))
+    if not prune:
+        return _reference(*a)
+    lst = np.full((len(a[1]), _SLOTS), -1, np.int16 if len(a[0]) < 32767 else np.int32)
+    return _expand(*a, lst)
 
 
 def expand_reference(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):
