@@ -223,6 +223,34 @@ def test_expansion_shortcuts_are_exact(noise: float, seed_res: float, seed: int)
         assert (fast[2] >= 0).any() or seed == 2  # a duplicated seed (zombie) still in a helper's leaves
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 6), st.integers(0, 2**31 - 1), st.floats(0.05, 0.4), st.floats(0.0, 0.03),
+       st.sampled_from([(0.2, 0.4, 1.0), (0.0, 1.0, 0.0), (1.0, 0.1, 0.3)]))
+def test_expansion_equals_pcl_loop_on_random_clouds(clumps: int, seed: int, seed_res: float, noise: float,
+                                                   weights: tuple[float, float, float]) -> None:
+    """Random clumps of points (surfaces, blobs, duplicated and isolated seeds, NaN normals), random
+    seed resolutions and importances: the lazy expansion equals PCL's loop as written, bit for bit."""
+    from perception.segmentation.expansion import expand_reference
+    from perception.segmentation.vccs import expand_supervoxels, select_seeds
+
+    rng = np.random.default_rng(seed)
+    parts = []
+    for _ in range(clumps):
+        c = rng.uniform(-0.5, 0.5, 3) + [0.0, 0.0, 2.0]
+        u, v = rng.normal(size=3), rng.normal(size=3)
+        ab = rng.uniform(-0.3, 0.3, size=(int(rng.integers(50, 800)), 2))
+        parts.append(c + ab[:, :1] * u + ab[:, 1:] * v + rng.normal(0.0, noise + 1e-9, (len(ab), 3)))
+    pts = np.concatenate(parts)
+    cols = rng.integers(0, 256, size=(len(pts), 3)).astype(np.float32)
+    g = voxelize(pts, cols, 0.02)
+    normals = compute_voxel_normals(g)
+    seeds = select_seeds(g.xyz, 0.02, seed_res)
+    depth = int(np.float32(1.8) * np.float32(seed_res) / np.float32(0.02))
+    args = (seeds, g.xyz, g.rgb, normals, g.nbr_ptr, g.nbr_idx, *weights, float(np.float32(seed_res)), depth)
+    for a, b in zip(expand_supervoxels(*args), expand_reference(*args), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_expansion_centroids_are_exact_means() -> None:
     """The centroid sums are exact: each alive helper's centroid is the mean of its voxels (and its
     zombie), whatever the order of the steals."""
