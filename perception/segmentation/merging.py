@@ -20,7 +20,8 @@ normal of its voxels. The voxel normals are each flipped towards the viewpoint b
 so under depth noise their sum leans towards the viewing ray (median 41-45 deg to the ray against 67-69
 deg for the PCA normal on noisy env frames, 62-64 deg for both without noise); "pca" has no such bias.
 
-Edges live in a heap with lazy invalidation (a version per region). A NaN distance (degenerate normal:
+Edges live in a heap with lazy invalidation (a version per region), in a compiled loop whose neighbour
+lists are lazy too (a merged region's id resolves to the region it joined). A NaN distance (degenerate normal:
 VCCS gives one to a supervoxel with any NaN voxel normal, in practice 1-3 voxel supervoxels) counts as
 +inf, so such a pair is never merged, and adaptive lambda averages the finite distances; the authors'
 code has no such guard (a NaN there enters the lambda mean and so every weight).
@@ -58,31 +59,163 @@ class MergeResult:
 
 
 @nb.njit(cache=True)
+def _pair_delta(a, b, rgb, lab, cen, nrm, rgb_space, convex):
+    """Colour and geometric distance of regions a < b."""
+    if rgb_space:
+        dc = np.sqrt(np.sum((rgb[a] - rgb[b]) ** 2)) / RGB_RANGE
+    else:
+        dc = ciede2000_scalar(lab[a, 0], lab[a, 1], lab[a, 2], lab[b, 0], lab[b, 1], lab[b, 2]) / LAB_RANGE
+    c = cen[a] - cen[b]
+    c = c / np.sqrt(np.sum(c * c))
+    n1, n2 = nrm[a], nrm[b]
+    cos1 = np.sum(n1 * c)
+    cos2 = np.sum(n2 * c)
+    cx = n1[1] * n2[2] - n1[2] * n2[1]
+    cy = n1[2] * n2[0] - n1[0] * n2[2]
+    cz = n1[0] * n2[1] - n1[1] * n2[0]
+    d = (np.sqrt(cx * cx + cy * cy + cz * cz) + abs(cos1) + abs(cos2)) / 3.0
+    if convex and cos1 >= cos2:
+        d *= 0.5
+    return dc, d
+
+
+@nb.njit(cache=True)
 def _pair_deltas(i, j, rgb, lab, cen, nrm, rgb_space, convex):
     """Colour and geometric distances of region pairs (i[k], j[k]), i[k] < j[k]."""
     n = i.shape[0]
     dc = np.empty(n)
     dg = np.empty(n)
     for k in range(n):
-        a, b = i[k], j[k]
-        if rgb_space:
-            dc[k] = np.sqrt(np.sum((rgb[a] - rgb[b]) ** 2)) / RGB_RANGE
-        else:
-            de = ciede2000_scalar(lab[a, 0], lab[a, 1], lab[a, 2], lab[b, 0], lab[b, 1], lab[b, 2])
-            dc[k] = de / LAB_RANGE
-        c = cen[a] - cen[b]
-        c = c / np.sqrt(np.sum(c * c))
-        n1, n2 = nrm[a], nrm[b]
-        cos1 = np.sum(n1 * c)
-        cos2 = np.sum(n2 * c)
-        cx = n1[1] * n2[2] - n1[2] * n2[1]
-        cy = n1[2] * n2[0] - n1[0] * n2[2]
-        cz = n1[0] * n2[1] - n1[1] * n2[0]
-        d = (np.sqrt(cx * cx + cy * cy + cz * cz) + abs(cos1) + abs(cos2)) / 3.0
-        if convex and cos1 >= cos2:
-            d *= 0.5
-        dg[k] = d
+        dc[k], dg[k] = _pair_delta(i[k], j[k], rgb, lab, cen, nrm, rgb_space, convex)
     return dc, dg
+
+
+@nb.njit(cache=True)
+def _bin(d):
+    """Histogram bin of a distance as numpy's floor(nan_to_num(d) * BINS) clipped to [0, BINS - 1]."""
+    if np.isnan(d):
+        d = 0.0
+    elif np.isinf(d):
+        d = 1.7976931348623157e308 if d > 0 else -1.7976931348623157e308
+    return int(min(max(np.floor(d * BINS), 0.0), BINS - 1.0))
+
+
+@nb.njit(cache=True)
+def _weight(dc, dg, lam, equalization, cdf_c, cdf_g):
+    """Edge weight of one pair: lam * dc + (1 - lam) * dg, or the halves of both CDFs; NaN gives +inf."""
+    if equalization:
+        if np.isnan(dc) or np.isnan(dg):
+            return np.inf
+        w = cdf_c[_bin(dc)] / 2.0 + cdf_g[_bin(dg)] / 2.0
+    else:
+        w = lam * dc + (1.0 - lam) * dg
+    return np.inf if np.isnan(w) else w
+
+
+@nb.njit(cache=True)
+def _weights(dc, dg, lam, equalization, cdf_c, cdf_g):
+    w = np.empty(dc.shape[0])
+    for e in range(dc.shape[0]):
+        w[e] = _weight(dc[e], dg[e], lam, equalization, cdf_c, cdf_g)
+    return w
+
+
+@nb.njit(cache=True)
+def _lab_rows(rgb):
+    lab = np.empty((rgb.shape[0], 3))
+    for r in range(rgb.shape[0]):
+        lab[r, 0], lab[r, 1], lab[r, 2] = lab_scalar(rgb[r, 0], rgb[r, 1], rgb[r, 2])
+    return lab
+
+
+@nb.njit(cache=True)
+def _root(parent, r):
+    while parent[r] != r:
+        parent[r] = parent[parent[r]]
+        r = parent[r]
+    return r
+
+
+@nb.njit(cache=True)
+def _merge_loop(k, adj, w, threshold, lam, equalization, cdf_c, cdf_g, rgb_space, convex, viewpoint,
+                cnt, s1, s2, srgb, rgb, lab, cen, nrm):
+    """Merge the cheapest edge while its weight is below the threshold (heap with lazy invalidation by
+    region versions); the merged region keeps the smaller id and gets its edges recomputed. Neighbour
+    lists are lazy too: they may name merged regions, resolved to their roots. Returns (parent, weights)."""
+    ne = adj.shape[0]
+    heap = [(w[e], adj[e, 0], adj[e, 1], 0, 0) for e in range(ne)]
+    heapq.heapify(heap)
+    # neighbour lists in a pool: region r's are pool[start[r]:start[r] + length[r]]
+    length = np.zeros(k, np.int64)
+    for e in range(ne):
+        length[adj[e, 0]] += 1
+        length[adj[e, 1]] += 1
+    start = np.zeros(k, np.int64)
+    for r in range(1, k):
+        start[r] = start[r - 1] + length[r - 1]
+    pool = np.empty(max(16, 4 * ne), np.int64)
+    fill = start.copy()
+    for e in range(ne):
+        a, b = adj[e, 0], adj[e, 1]
+        pool[fill[a]] = b
+        fill[a] += 1
+        pool[fill[b]] = a
+        fill[b] += 1
+    used = 2 * ne
+    parent = np.arange(k)
+    version = np.zeros(k, np.int64)
+    alive = np.ones(k, np.bool_)
+    mark = np.full(k, -1, np.int64)
+    weights = np.empty(k)
+    n_merges = 0
+    out = np.zeros(3)
+    tmp = np.empty(k, np.int64)
+    while len(heap) > 0:
+        wt, a, b, va, vb = heap[0]
+        valid = alive[a] and alive[b] and version[a] == va and version[b] == vb
+        if not (wt < threshold) and valid:
+            break
+        heapq.heappop(heap)
+        if not valid:
+            continue
+        weights[n_merges] = wt  # merge b into a (a < b keeps its id)
+        n_merges += 1
+        alive[b] = False
+        parent[b] = a
+        version[a] += 1
+        cnt[a] += cnt[b]
+        s1[a] += s1[b]
+        s2[a] += s2[b]
+        srgb[a] += srgb[b]
+        rgb[a] = srgb[a] / cnt[a]
+        lab[a, 0], lab[a, 1], lab[a, 2] = lab_scalar(rgb[a, 0], rgb[a, 1], rgb[a, 2])
+        cen[a] = s1[a] / cnt[a]
+        plane_normal(cnt[a], s1[a], s2[a], cen[a], viewpoint, out)
+        nrm[a] = out
+        m = 0  # the union of both lists as roots, without a and b
+        for src in (a, b):
+            for j in range(start[src], start[src] + length[src]):
+                x = _root(parent, pool[j])
+                if x != a and mark[x] != n_merges:
+                    mark[x] = n_merges
+                    tmp[m] = x
+                    m += 1
+        if used + m > pool.shape[0]:
+            bigger = np.empty(2 * (used + m), np.int64)
+            bigger[:used] = pool[:used]
+            pool = bigger
+        start[a] = used
+        length[a] = m
+        length[b] = 0
+        for q in range(m):
+            x = tmp[q]
+            pool[used] = x
+            used += 1
+            lo, hi = (a, x) if a < x else (x, a)
+            dc, dg = _pair_delta(lo, hi, rgb, lab, cen, nrm, rgb_space, convex)
+            heapq.heappush(heap, (_weight(dc, dg, lam, equalization, cdf_c, cdf_g), lo, hi, version[lo],
+                                  version[hi]))
+    return parent, weights[:n_merges]
 
 
 @nb.njit(cache=True)
@@ -159,16 +292,6 @@ class RegionMerger:
         return _pair_deltas(np.minimum(a, b), np.maximum(a, b), self._rgb, self._lab, self._cen, self._nrm,
                             self.rgb_color_space, self.convexity_criterion)
 
-    def _combine(self, dc: np.ndarray, dg: np.ndarray) -> np.ndarray:
-        if self.equalization:
-            bc = np.clip(np.floor(np.nan_to_num(dc, nan=0.0) * BINS), 0, BINS - 1).astype(np.int64)
-            bg = np.clip(np.floor(np.nan_to_num(dg, nan=0.0) * BINS), 0, BINS - 1).astype(np.int64)
-            w = self._cdf_c[bc] / 2.0 + self._cdf_g[bg] / 2.0
-            w = np.where(np.isnan(dc) | np.isnan(dg), np.inf, w)
-        else:
-            w = self._lambda * dc + (1.0 - self._lambda) * dg
-        return np.where(np.isnan(w), np.inf, w)
-
     @staticmethod
     def _cdf(d: np.ndarray) -> np.ndarray:
         d = d[np.isfinite(d)]
@@ -194,7 +317,7 @@ class RegionMerger:
         self._cnt, self._s1, self._s2, self._srgb = cnt, s1, s2, srgb
         with np.errstate(invalid="ignore", divide="ignore"):
             self._rgb = srgb / cnt[:, None]
-        self._lab = np.array([lab_scalar(*c) for c in self._rgb]).reshape(-1, 3)
+        self._lab = _lab_rows(self._rgb)
         self._cen = np.asarray(centroid_xyz, np.float64).copy()
         self._nrm = np.asarray(centroid_normal, np.float64).copy()
         if self._nrm.shape != (k, 3):
@@ -217,55 +340,13 @@ class RegionMerger:
                     np.nanmean(dg) if np.isfinite(dg).any() else 0.0
                 self._lambda = float(mg / (mc + mg)) if mc + mg > 0 else 0.5
             lambda_used = self._lambda
-        w = self._combine(dc, dg)
-
-        nbrs: list[set[int]] = [set() for _ in range(k)]
-        for a, b in adjacency:
-            nbrs[a].add(int(b))
-            nbrs[b].add(int(a))
-        version = np.zeros(k, np.int64)
-        alive = np.ones(k, bool)
-        heap = [(float(w[e]), int(a), int(b), 0, 0) for e, (a, b) in enumerate(adjacency)]
-        heapq.heapify(heap)
-        parent = np.arange(k)
-        weights: list[float] = []
-        out = np.zeros(3)
-        while heap:
-            wt, a, b, va, vb = heap[0]
-            if not (wt < self.threshold):
-                if alive[a] and alive[b] and version[a] == va and version[b] == vb:
-                    break
-            heapq.heappop(heap)
-            if not (alive[a] and alive[b] and version[a] == va and version[b] == vb):
-                continue
-            # merge b into a (a < b keeps its id)
-            weights.append(wt)
-            alive[b] = False
-            parent[b] = a
-            version[a] += 1
-            cnt[a] += cnt[b]
-            s1[a] += s1[b]
-            s2[a] += s2[b]
-            srgb[a] += srgb[b]
-            self._rgb[a] = srgb[a] / cnt[a]
-            self._lab[a] = lab_scalar(*self._rgb[a])
-            self._cen[a] = s1[a] / cnt[a]
-            plane_normal(cnt[a], s1[a], s2[a], self._cen[a], self.viewpoint, out)
-            self._nrm[a] = out
-            merged = (nbrs[a] | nbrs[b]) - {a, b}
-            for x in nbrs[b]:
-                nbrs[x].discard(b)
-                if x != a:
-                    nbrs[x].add(a)
-            nbrs[a] = merged
-            nbrs[b] = set()
-            if merged:
-                other = np.fromiter(merged, np.int64, len(merged))
-                dc, dg = self._deltas(np.full_like(other, a), other)
-                ws = self._combine(dc, dg)
-                for x, wx in zip(other.tolist(), ws.tolist(), strict=True):
-                    lo, hi = (a, x) if a < x else (x, a)
-                    heapq.heappush(heap, (wx, lo, hi, int(version[lo]), int(version[hi])))
+        if not self.equalization:
+            self._cdf_c = self._cdf_g = np.zeros(BINS)
+        w = _weights(dc, dg, self._lambda, self.equalization, self._cdf_c, self._cdf_g)
+        parent, weights = _merge_loop(
+            k, adjacency, w, self.threshold, self._lambda, self.equalization, self._cdf_c, self._cdf_g,
+            self.rgb_color_space, self.convexity_criterion, self.viewpoint, cnt, s1, s2, srgb, self._rgb,
+            self._lab, self._cen, self._nrm)
         # resolve chains and compact
         for i in range(k):
             r = i
@@ -274,6 +355,6 @@ class RegionMerger:
             parent[i] = r
         roots, region_of = np.unique(parent, return_inverse=True)
         return MergeResult(region_of=region_of.astype(np.int64), n_regions=int(roots.shape[0]),
-                           n_merges=len(weights), lambda_used=lambda_used,
-                           merge_weights=np.asarray(weights), region_centroid=self._cen[roots].copy(),
-                           region_normal=self._nrm[roots].copy(), region_rgb=self._rgb[roots].copy())
+                           n_merges=len(weights), lambda_used=lambda_used, merge_weights=weights,
+                           region_centroid=self._cen[roots].copy(), region_normal=self._nrm[roots].copy(),
+                           region_rgb=self._rgb[roots].copy())
