@@ -251,6 +251,26 @@ def test_expansion_equals_pcl_loop_on_random_clouds(clumps: int, seed: int, seed
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize(("noise", "seed_res", "seed"), [(0.0, 0.15, 5), (0.02, 0.1, 1), (0.02, 0.3, 5)])
+def test_adjacency_from_target_lists_equals_voxel_pairs(noise: float, seed_res: float, seed: int) -> None:
+    """The supervoxel adjacency read off the expansion's target lists equals the one from every pair of
+    neighbouring voxels plus the zombies' neighbours (PCL's ``getSupervoxelAdjacency``)."""
+    from perception.segmentation.vccs import csr_adjacency, expand_supervoxels, select_seeds
+
+    rng = np.random.default_rng(seed)
+    pts, cols, _ = two_boxes_scene(rng)
+    pts = pts + rng.normal(0.0, noise, size=pts.shape) * pts[:, 2:3] ** 2
+    r = supervoxel_clustering(pts, cols.astype(np.float32), 0.015, seed_res, 0.2, 0.4, 1.0)
+    seeds = select_seeds(r.grid.xyz, 0.015, seed_res)
+    depth = int(np.float32(1.8) * np.float32(seed_res) / np.float32(0.015))
+    _, alive, zombie, *_ = expand_supervoxels(seeds, r.grid.xyz, r.grid.rgb, r.normals, r.grid.nbr_ptr,
+                                              r.grid.nbr_idx, 0.2, 0.4, 1.0, float(np.float32(seed_res)), depth)
+    np.testing.assert_array_equal(r.adjacency, csr_adjacency(r.voxel_labels, r.grid, zombie[alive]))
+    assert len(r.adjacency) > 50  # a real graph
+    if noise >= 0.02:
+        assert (zombie[alive] >= 0).any()  # zombie pairs are covered
+
+
 def test_expansion_centroids_are_exact_means() -> None:
     """The centroid sums are exact: each alive helper's centroid is the mean of its voxels (and its
     zombie), whatever the order of the steals."""

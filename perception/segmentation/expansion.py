@@ -19,6 +19,9 @@ helper's leaf set (a "zombie"). ``expand_reference`` computes exactly that.
   counted apart, so a NaN normal leaves a centroid when its voxel does, as in PCL's recomputed sums),
   which makes the result independent of the order in which voxels are visited.
 
+The final target lists also give the supervoxel adjacency (``with_pairs``) without a pass over every
+neighbouring voxel pair (``vccs.csr_adjacency``, its check).
+
 Distances are in float64 (PCL: float32).
 """
 
@@ -300,6 +303,47 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, new
 
 
 @nb.njit(cache=True, error_model="numpy")
+def _target_pairs(alive, zombie, owner, tv, seg0, segn, pv, pn, phead, ptr, idx):
+    """Adjacent helper pairs (a < b, each at most twice) from the final target lists: every voxel next to a
+    helper's leaves (its zombie included, as PCL's ``getNeighborLabels``) is one of its targets."""
+    nh = alive.shape[0]
+    mark = np.full(nh, -1, np.int64)
+    out = np.empty((64, 2), np.int64)
+    n = 0
+    for h in range(nh):
+        if not alive[h]:
+            continue
+        zt = zombie[h]
+        j = seg0[h]
+        j_end = j + segn[h]
+        e = phead[h]
+        while True:
+            if j < j_end:
+                t = tv[j]
+                j += 1
+            elif e >= 0:
+                t = pv[e]
+                e = pn[e]
+            else:
+                break
+            o = owner[t]
+            if o < 0 or o == h or mark[o] == h:
+                continue
+            for k in range(ptr[t], ptr[t + 1]):  # stale targets are not next to h any more
+                m = idx[k]
+                if owner[m] == h or m == zt:
+                    mark[o] = h
+                    if n == out.shape[0]:
+                        bigger = np.empty((2 * n, 2), np.int64)
+                        bigger[:n] = out
+                        out = bigger
+                    out[n, 0], out[n, 1] = min(h, o), max(h, o)
+                    n += 1
+                    break
+    return out[:n]
+
+
+@nb.njit(cache=True, error_model="numpy")
 def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, lst):
     nv = xyz.shape[0]
     nh = seeds.shape[0]
@@ -429,7 +473,8 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, lst):
             pv, pn, pused = p2v, p2n, u2
         if not changed and it >= 2:
             break
-    return owner, alive, zombie, cent[:, :3].copy(), cent[:, 3:6].copy(), cent[:, 6:].copy(), rounds
+    pairs = _target_pairs(alive, zombie, owner, tv, seg0, segn, pv, pn, phead, ptr, idx)
+    return owner, alive, zombie, cent[:, :3].copy(), cent[:, 3:6].copy(), cent[:, 6:].copy(), rounds, pairs
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -502,19 +547,25 @@ def _reference(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):
     return owner, alive, zombie, cent[:, :3].copy(), cent[:, 3:6].copy(), cent[:, 6:].copy(), rounds
 
 
-def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, prune=True):
+def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, prune=True,
+                       with_pairs=False):
     """VCCS expansion of the seeds over the voxel graph (CSR ``ptr``/``idx``, self included).
 
     Returns (owner helper per voxel or -1, alive per helper, zombie voxel per helper or -1, centroid xyz,
-    rgb, normal per helper, rounds run). ``prune=False`` runs ``expand_reference``, PCL's loop as written.
+    rgb, normal per helper, rounds run); ``with_pairs``: also the adjacent helper pairs, (P, 2) a < b with
+    repeats, as PCL's supervoxel adjacency. ``prune=False`` runs ``expand_reference``, PCL's loop as
+    written (no pairs).
     """
     c = np.ascontiguousarray
     a = (c(seeds, np.int64), c(xyz, np.float64), c(rgb, np.float64), c(nrm, np.float64), c(ptr, np.int64),
          c(idx, np.int32), float(wc), float(ws), float(wn), float(seed_res), int(depth))
     if not prune:
+        if with_pairs:
+            raise ValueError("with_pairs needs prune=True (the pairs come from the target lists)")
         return _reference(*a)
     lst = np.full((len(a[1]), _SLOTS), -1, np.int16 if len(a[0]) < 32767 else np.int32)
-    return _expand(*a, lst)
+    r = _expand(*a, lst)
+    return (r[:7], r[7]) if with_pairs else r[:7]
 
 
 def expand_reference(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):

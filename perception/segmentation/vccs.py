@@ -254,6 +254,27 @@ def _adjacency_bitmap(labels, ptr, idx, k, extra_a, extra_b):
     return out
 
 
+def csr_adjacency(voxel_labels: np.ndarray, grid: VoxelGrid, zombie: np.ndarray) -> np.ndarray:
+    """Supervoxel adjacency from every pair of neighbouring voxels plus each zombie's neighbours (PCL's
+    ``getSupervoxelAdjacency`` as written); ``zombie`` per compact label, -1 for none. The expansion's
+    target lists give the same pairs faster; this is their check."""
+    extra_a, extra_b = [], []
+    for h in np.flatnonzero(zombie >= 0):  # PCL also scans a duplicated seed's neighbours
+        z = zombie[h]
+        nb_lab = voxel_labels[grid.nbr_idx[grid.nbr_ptr[z]:grid.nbr_ptr[z + 1]]]
+        nb_lab = nb_lab[(nb_lab >= 0) & (nb_lab != h)]
+        extra_a.append(np.minimum(nb_lab, h))
+        extra_b.append(np.maximum(nb_lab, h))
+    ea = np.concatenate(extra_a) if extra_a else np.zeros(0, np.int64)
+    eb = np.concatenate(extra_b) if extra_b else np.zeros(0, np.int64)
+    kk = max(int(voxel_labels.max(initial=-1)) + 1, int(zombie.shape[0]), 1)
+    if kk <= _BITMAP_MAX_LABELS:
+        return _adjacency_bitmap(voxel_labels, grid.nbr_ptr, grid.nbr_idx, kk, ea, eb)
+    pairs = np.concatenate([_label_pairs(voxel_labels, grid.nbr_ptr, grid.nbr_idx), np.stack([ea, eb], 1)])
+    codes = np.unique(pairs[:, 0] * kk + pairs[:, 1])
+    return np.stack([codes // kk, codes % kk], axis=1)
+
+
 def supervoxel_clustering(
     points: np.ndarray,
     colors255: np.ndarray,
@@ -274,10 +295,10 @@ def supervoxel_clustering(
     seeds = select_seeds(grid.xyz, voxel_resolution, seed_resolution)
     t3 = time.perf_counter()
     depth = int(np.float32(1.8) * np.float32(seed_resolution) / np.float32(voxel_resolution))
-    owner, alive, zombie, cx, cr, cn, rounds = expand_supervoxels(
+    (owner, alive, zombie, cx, cr, cn, rounds), pairs = expand_supervoxels(
         seeds, grid.xyz, grid.rgb, normals, grid.nbr_ptr, grid.nbr_idx,
         float(color_importance), float(spatial_importance), float(normal_importance),
-        float(np.float32(seed_resolution)), depth, True,
+        float(np.float32(seed_resolution)), depth, True, with_pairs=True,
     )
     t4 = time.perf_counter()
     # compact labels in PCL label order
@@ -286,22 +307,9 @@ def supervoxel_clustering(
     remap[alive_idx] = np.arange(alive_idx.shape[0])
     voxel_labels = remap[owner]  # owner -1 -> remap[-1] = -1 (last slot)
     point_labels = np.append(voxel_labels, -1)[grid.point_voxel]  # point_voxel -1 -> -1
-    extra_a, extra_b = [], []
-    for h in np.flatnonzero((zombie >= 0) & alive):  # PCL also scans a duplicated seed's neighbours
-        z = zombie[h]
-        nb_lab = voxel_labels[grid.nbr_idx[grid.nbr_ptr[z]:grid.nbr_ptr[z + 1]]]
-        nb_lab = nb_lab[(nb_lab >= 0) & (nb_lab != remap[h])]
-        extra_a.append(np.minimum(nb_lab, remap[h]))
-        extra_b.append(np.maximum(nb_lab, remap[h]))
-    ea = np.concatenate(extra_a) if extra_a else np.zeros(0, np.int64)
-    eb = np.concatenate(extra_b) if extra_b else np.zeros(0, np.int64)
     kk = max(int(alive_idx.shape[0]), 1)
-    if kk <= _BITMAP_MAX_LABELS:
-        adjacency = _adjacency_bitmap(voxel_labels, grid.nbr_ptr, grid.nbr_idx, kk, ea, eb)
-    else:
-        pairs = np.concatenate([_label_pairs(voxel_labels, grid.nbr_ptr, grid.nbr_idx), np.stack([ea, eb], 1)])
-        codes = np.unique(pairs[:, 0] * kk + pairs[:, 1])
-        adjacency = np.stack([codes // kk, codes % kk], axis=1)
+    codes = np.unique(remap[pairs[:, 0]] * kk + remap[pairs[:, 1]])  # remap keeps the order: a < b
+    adjacency = np.stack([codes // kk, codes % kk], axis=1)
     t5 = time.perf_counter()
     return VCCSResult(
         grid=grid, normals=normals, voxel_labels=voxel_labels, point_labels=point_labels,
