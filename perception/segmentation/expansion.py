@@ -148,8 +148,8 @@ def _push(pv, pn, phead, plen, g, v, pused):
     return pused + 1
 
 
-# The turn's hot loop is written out by hand: numba's calls and inlined helpers there cost array
-# reference counting per iteration.
+# The turn's hot loop is written out by hand (``_try_list``, ``_unlist``, ``_dist`` inline): numba's calls
+# and IR-inlined helpers with array arguments there cost an atomic reference count per iteration.
 @nb.njit(cache=True, error_model="numpy")
 def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, newt, owner, dist, zombie,
           alive, size, sums, nbad, scale, xyz, rgb, nrm, cent, last_change, lst, stolen, tested, tslack, drift,

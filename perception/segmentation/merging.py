@@ -21,10 +21,10 @@ so under depth noise their sum leans towards the viewing ray (median 41-45 deg t
 deg for the PCA normal on noisy env frames, 62-64 deg for both without noise); "pca" has no such bias.
 
 Edges live in a heap with lazy invalidation (a version per region), in a compiled loop whose neighbour
-lists are lazy too (a merged region's id resolves to the region it joined). A NaN distance (degenerate normal:
-VCCS gives one to a supervoxel with any NaN voxel normal, in practice 1-3 voxel supervoxels) counts as
-+inf, so such a pair is never merged, and adaptive lambda averages the finite distances; the authors'
-code has no such guard (a NaN there enters the lambda mean and so every weight).
+lists are lazy too (a merged region's id resolves to the region it joined). A NaN distance (degenerate
+normal: VCCS gives one to a supervoxel with any NaN voxel normal, in practice 1-3 voxel supervoxels)
+counts as +inf, so such a pair is never merged, and adaptive lambda averages the finite distances; the
+authors' code has no such guard (a NaN there enters the lambda mean and so every weight).
 """
 
 from __future__ import annotations
@@ -141,7 +141,8 @@ def _merge_loop(k, adj, w, threshold, lam, equalization, cdf_c, cdf_g, rgb_space
                 cnt, s1, s2, srgb, rgb, lab, cen, nrm):
     """Merge the cheapest edge while its weight is below the threshold (heap with lazy invalidation by
     region versions); the merged region keeps the smaller id and gets its edges recomputed. Neighbour
-    lists are lazy too: they may name merged regions, resolved to their roots. Returns (parent, weights)."""
+    lists are lazy too: they may name merged regions, resolved to their roots. Returns (the region each
+    supervoxel ended in, the merge weights in order)."""
     ne = adj.shape[0]
     heap = [(w[e], adj[e, 0], adj[e, 1], 0, 0) for e in range(ne)]
     heapq.heapify(heap)
@@ -215,6 +216,8 @@ def _merge_loop(k, adj, w, threshold, lam, equalization, cdf_c, cdf_g, rgb_space
             dc, dg = _pair_delta(lo, hi, rgb, lab, cen, nrm, rgb_space, convex)
             heapq.heappush(heap, (_weight(dc, dg, lam, equalization, cdf_c, cdf_g), lo, hi, version[lo],
                                   version[hi]))
+    for r in range(k):
+        parent[r] = _root(parent, r)
     return parent, weights[:n_merges]
 
 
@@ -341,18 +344,12 @@ class RegionMerger:
                 self._lambda = float(mg / (mc + mg)) if mc + mg > 0 else 0.5
             lambda_used = self._lambda
         if not self.equalization:
-            self._cdf_c = self._cdf_g = np.zeros(BINS)
+            self._cdf_c = self._cdf_g = np.zeros(BINS)  # unused, but the compiled loop takes them
         w = _weights(dc, dg, self._lambda, self.equalization, self._cdf_c, self._cdf_g)
         parent, weights = _merge_loop(
             k, adjacency, w, self.threshold, self._lambda, self.equalization, self._cdf_c, self._cdf_g,
             self.rgb_color_space, self.convexity_criterion, self.viewpoint, cnt, s1, s2, srgb, self._rgb,
             self._lab, self._cen, self._nrm)
-        # resolve chains and compact
-        for i in range(k):
-            r = i
-            while parent[r] != r:
-                r = parent[r]
-            parent[i] = r
         roots, region_of = np.unique(parent, return_inverse=True)
         return MergeResult(region_of=region_of.astype(np.int64), n_regions=int(roots.shape[0]),
                            n_merges=len(weights), lambda_used=lambda_used, merge_weights=weights,
