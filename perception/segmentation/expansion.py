@@ -13,6 +13,7 @@ helper's leaf set (a "zombie"). ``expand_reference`` computes exactly that.
   failed test could first succeed. Stored distances only drop, so a target is tested only once its
   helper's drift has caught up with the bound. Lists may hold stale targets (no longer next to the
   helper): a test that would steal one first checks the adjacency;
+- a spatial term alone at or above the stored distance ends a test (the other terms are >= 0);
 - a helper whose leaves did not change since the start of the previous round is skipped;
 - the loop stops after a round without any change;
 - centroid sums are kept exactly in integers (features on a power-of-two grid; non-finite features
