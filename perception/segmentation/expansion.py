@@ -12,7 +12,12 @@ helper's leaf set (a "zombie"). ``expand_reference`` computes exactly that.
   the helper's drift (summed triangle-inequality bounds on how far its centroid moved) at which the last
   failed test could first succeed. Stored distances only drop, so a target is tested only once its
   helper's drift has caught up with the bound. Lists may hold stale targets (no longer next to the
-  helper): a test that would steal one first checks the adjacency;
+  helper): a test that would steal one first checks the adjacency. A per-voxel bit mask of the lists
+  holding it keeps every list free of duplicates;
+- a turn tests its due targets in a batch: their distances first, in a loop without branches (so that
+  the voxels' cache misses overlap), then the outcomes and steals in order, then the stolen voxels'
+  neighbours as new targets. Within a turn the centroid is fixed and each voxel is tested at most once,
+  so this gives what testing one target after the other gives;
 - a spatial term alone at or above the stored distance ends a test (the other terms are >= 0);
 - a helper whose leaves did not change since the start of the previous round is skipped;
 - the loop stops after a round without any change;
@@ -33,10 +38,11 @@ import math
 import numba as nb
 import numpy as np
 
+from .prefetch import prefetch
+
 __all__ = ["expand_reference", "expand_supervoxels"]
 
 _BOUND_EPS = 1e-9  # margin over float64 round-off in the distances and the drift sums
-_SLOTS = 4  # per voxel: the helpers whose target lists are recorded to hold it (int16 if they fit)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -118,26 +124,13 @@ def _centroid_move(prev, cent, h, wc, ws, wn, inv_seed):
 
 
 @nb.njit(cache=True)
-def _try_list(lst, alive, k, h):
-    """Record that h's target list holds k; False if it already does. With every slot taken the entry is
-    still made, unrecorded: a duplicate costs a visit, a missing target would change the result."""
-    free = -1
-    for s in range(_SLOTS):
-        x = lst[k, s]
-        if x == h:
-            return False
-        if free < 0 and (x < 0 or not alive[x]):
-            free = s
-    if free >= 0:
-        lst[k, free] = h
+def _try_mask(mask, k, h):
+    """Record that h's target list holds voxel k; False if it already does."""
+    b = np.uint64(1) << np.uint64(h & 63)
+    if (mask[h >> 6, k] & b) != np.uint64(0):
+        return False
+    mask[h >> 6, k] |= b
     return True
-
-
-@nb.njit(cache=True)
-def _unlist(lst, k, h):
-    for s in range(_SLOTS):
-        if lst[k, s] == h:
-            lst[k, s] = -1
 
 
 @nb.njit(cache=True)
@@ -149,72 +142,81 @@ def _push(pv, pn, phead, plen, g, v, pused):
     return pused + 1
 
 
-# The turn's hot loop is written out by hand (``_try_list``, ``_unlist``, ``_dist`` inline): numba's calls
-# and IR-inlined helpers with array arguments there cost an atomic reference count per iteration.
+# The turn's loops are written out by hand (``_try_mask``, ``_push``, ``_dist`` inline): numba's calls and
+# IR-inlined helpers with array arguments there cost an atomic reference count per iteration.
 @nb.njit(cache=True, error_model="numpy")
-def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, newt, owner, dist, zombie,
-          alive, size, sums, nbad, scale, xyz, rgb, nrm, cent, last_change, lst, stolen, tested, tslack, drift,
-          ptr, idx, wc, ws, wn, inv_seed):
+def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, owner, dist, zombie, size,
+          sums, nbad, scale, xyz, rgb, nrm, cent, last_change, mask, stolen, drift, ptr, idx, wc, ws, wn,
+          inv_seed, bv, bd, bsp, bdv, bo):
     """Helper h's turn: its pending targets and its list's due ones are tested, the others kept; the list
-    is rewritten at ``used`` (the caller reserved the room). Returns (used, pused, changed)."""
+    is rewritten at ``used`` (the caller reserved the room; bv.. hold the batch). Returns (used, pused,
+    changed)."""
     changed = False
     zt = zombie[h]  # a leaf for the whole turn, even if h steals it back in it
     out0 = used
-    n_new = 0
+    dh = drift[h]
+    mh = mask[h >> 6]
+    bit = np.uint64(1) << np.uint64(h & 63)
+    nbit = ~bit
+    zero = np.uint64(0)
+    # the batch: pending targets, then the list's due ones; the others are kept as they are
+    nd = 0
     e = phead[h]
     phead[h] = -1
     plen[h] = 0
-    j = seg0[h]
-    j_end = j + segn[h]
-    dh = drift[h]
-    while True:
-        if e >= 0:
-            v = pv[e]
-            thr = -np.inf
-            e = pn[e]
-        elif j < j_end:
-            v = tv[j]
-            thr = tt[j]
-            j += 1
-        else:
-            break
+    while e >= 0:
+        bv[nd] = pv[e]
+        nd += 1
+        e = pn[e]
+    for j in range(seg0[h], seg0[h] + segn[h]):
+        v = tv[j]
+        thr = tt[j]
         if thr - dh > _BOUND_EPS:
             tv[used] = v
             tt[used] = thr
             used += 1
-            continue
-        if owner[v] == h:
-            for s_ in range(_SLOTS):
-                if lst[v, s_] == h:
-                    lst[v, s_] = -1
-            continue
-        if tested[v] == turn:  # an unrecorded duplicate: same test
-            tv[used] = v
-            tt[used] = tslack[v] + dh
-            used += 1
-            continue
-        tested[v] = turn
-        dx = cent[h, 0] - xyz[v, 0]
-        dy = cent[h, 1] - xyz[v, 1]
-        dz = cent[h, 2] - xyz[v, 2]
+        else:
+            bv[nd] = v
+            nd += 1
+    # PCL voxelDataDistance of each, without branches; owner and stored distance cannot change before
+    # the voxel's own test below
+    c0, c1, c2 = cent[h, 0], cent[h, 1], cent[h, 2]
+    c3, c4, c5 = cent[h, 3], cent[h, 4], cent[h, 5]
+    c6, c7, c8 = cent[h, 6], cent[h, 7], cent[h, 8]
+    for i in range(nd):
+        v = bv[i]
+        dx = c0 - xyz[v, 0]
+        dy = c1 - xyz[v, 1]
+        dz = c2 - xyz[v, 2]
         spatial = np.sqrt(dx * dx + dy * dy + dz * dz) * inv_seed * ws
-        dv = dist[v]
-        if spatial >= dv:  # the other terms are >= 0 (or NaN): no steal, as with the full sum
-            tslack[v] = spatial - dv
+        dr = c3 - rgb[v, 0]
+        dg = c4 - rgb[v, 1]
+        db = c5 - rgb[v, 2]
+        colour = np.sqrt(dr * dr + dg * dg + db * db) / 255.0
+        normal = 1.0 - abs(c6 * nrm[v, 0] + c7 * nrm[v, 1] + c8 * nrm[v, 2])
+        bd[i] = normal * wn + colour * wc + spatial
+        bsp[i] = spatial
+        bdv[i] = dist[v]
+        bo[i] = owner[v]
+        prefetch(idx, ptr[v])  # for the adjacency check of a steal
+    # the outcomes, in order
+    ns = 0
+    for i in range(nd):
+        v = bv[i]
+        if bo[i] == h:
+            mh[v] &= nbit
+            continue
+        spatial = bsp[i]
+        dv = bdv[i]
+        if spatial >= dv:  # the bound from the spatial term alone (the other terms are >= 0, or NaN)
             tv[used] = v
-            tt[used] = tslack[v] + dh
+            tt[used] = (spatial - dv) + dh
             used += 1
             continue
-        dr = cent[h, 3] - rgb[v, 0]
-        dg = cent[h, 4] - rgb[v, 1]
-        db = cent[h, 5] - rgb[v, 2]
-        colour = np.sqrt(dr * dr + dg * dg + db * db) / 255.0
-        normal = 1.0 - abs(cent[h, 6] * nrm[v, 0] + cent[h, 7] * nrm[v, 1] + cent[h, 8] * nrm[v, 2])
-        d = normal * wn + colour * wc + spatial
+        d = bd[i]
         if not d < dv:
-            tslack[v] = d - dv if d == d else -np.inf  # NaN: no bound (a NaN normal may leave)
             tv[used] = v
-            tt[used] = tslack[v] + dh
+            tt[used] = ((d - dv) if d == d else -np.inf) + dh  # NaN: no bound (a NaN normal may leave)
             used += 1
             continue
         # next to a voxel h owned at the turn's start (2), or only to ones it stole in it (1)?
@@ -230,40 +232,26 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, new
                     break
                 adj = 1
         if adj < 2:
-            tslack[v] = -np.inf
             if adj == 1:  # a target from the next turn on
                 tv[used] = v
                 tt[used] = -np.inf
                 used += 1
             else:
-                for s_ in range(_SLOTS):
-                    if lst[v, s_] == h:
-                        lst[v, s_] = -1
+                mh[v] &= nbit
             continue
         dist[v] = d
-        g = owner[v]
+        g = bo[i]
         owner[v] = h
         stolen[v] = turn
-        for s_ in range(_SLOTS):
-            if lst[v, s_] == h:
-                lst[v, s_] = -1
+        mh[v] &= nbit
         if g >= 0:
             size[g] -= 1
             last_change[g] = it
             _qsum(sums, nbad, g, -1, xyz, rgb, nrm, scale, v)
             # v is now a target of g (it has g's voxels beside it, or is g's zombie)
-            rec = True
-            free = -1
-            for s_ in range(_SLOTS):
-                x = lst[v, s_]
-                if x == g:
-                    rec = False
-                    break
-                if free < 0 and (x < 0 or not alive[x]):
-                    free = s_
-            if rec:
-                if free >= 0:
-                    lst[v, free] = g
+            gb = np.uint64(1) << np.uint64(g & 63)
+            if (mask[g >> 6, v] & gb) == zero:
+                mask[g >> 6, v] |= gb
                 pv[pused] = v
                 pn[pused] = phead[g]
                 phead[g] = pused
@@ -276,28 +264,19 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, new
             _qsum(sums, nbad, h, 1, xyz, rgb, nrm, scale, v)
         last_change[h] = it
         changed = True
-        for k in range(ptr[v], ptr[v + 1]):  # v's other neighbours: h's targets from the next turn on
+        bv[ns] = v  # the stolen ones, over spent batch entries (ns <= i)
+        ns += 1
+    # the stolen voxels' other neighbours: h's targets from the next turn on (appended without branches)
+    for i in range(ns):
+        v = bv[i]
+        for k in range(ptr[v], ptr[v + 1]):
             m = idx[k]
-            if owner[m] == h:
-                continue
-            rec = True
-            free = -1
-            for s_ in range(_SLOTS):
-                x = lst[m, s_]
-                if x == h:
-                    rec = False
-                    break
-                if free < 0 and (x < 0 or not alive[x]):
-                    free = s_
-            if rec:
-                if free >= 0:
-                    lst[m, free] = h
-                newt[n_new] = m
-                n_new += 1
-    for a in range(n_new):
-        tv[used] = newt[a]
-        tt[used] = -np.inf
-        used += 1
+            x = mh[m]
+            add = (owner[m] != h) & ((x & bit) == zero)
+            tv[used] = m
+            tt[used] = -np.inf
+            mh[m] = x | (bit * np.uint64(add))
+            used += np.int64(add)
     seg0[h] = out0
     segn[h] = used - out0
     return used, pused, changed
@@ -345,7 +324,7 @@ def _target_pairs(alive, zombie, owner, tv, seg0, segn, pv, pn, phead, ptr, idx)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, lst):
+def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask):
     nv = xyz.shape[0]
     nh = seeds.shape[0]
     scale = fixed_point_scales(xyz, rgb, nrm)
@@ -359,8 +338,6 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, lst):
     cent = np.zeros((nh, 9))  # PCL's helpers start with a zero centroid
     last_change = np.zeros(nh, np.int64)
     stolen = np.full(nv, -1, np.int32)  # turn in which a voxel was last stolen
-    tested = np.full(nv, -1, np.int32)  # turn in which a voxel was last tested, and that test's slack
-    tslack = np.zeros(nv)
     inv_seed = 1.0 / seed_res
     drift = np.zeros(nh)
     prev = np.empty(9)
@@ -380,21 +357,25 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, lst):
     phead = np.full(nh, -1, np.int64)
     plen = np.zeros(nh, np.int64)
     pused = 0
-    newt = np.empty(1024, np.int32)
+    bv = np.empty(1024, np.int32)  # a turn's batch: voxel, distance, spatial term, stored distance, owner
+    bd = np.empty(1024)
+    bsp = np.empty(1024)
+    bdv = np.empty(1024)
+    bo = np.empty(1024, np.int32)
     for h in range(nh):
         n = seeds[h]
         g = owner[n]
         if g >= 0:
             zombie[g] = n  # g keeps n in its leaf set (and sums) although h owns it now
-            if _try_list(lst, alive, n, g):
+            if _try_mask(mask, n, g):
                 pused = _push(pv, pn, phead, plen, g, n, pused)
         owner[n] = h
-        _unlist(lst, n, h)
+        mask[h >> 6, n] &= ~(np.uint64(1) << np.uint64(h & 63))
         size[h] += 1
         _qsum(sums, nbad, h, 1, xyz, rgb, nrm, scale, n)
         for k in range(ptr[n], ptr[n + 1]):
             m = idx[k]
-            if owner[m] != h and _try_list(lst, alive, m, h):
+            if owner[m] != h and _try_mask(mask, m, h):
                 pused = _push(pv, pn, phead, plen, h, m, pused)
     rounds = 0
     turn = 0
@@ -421,12 +402,13 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, lst):
             if pused + m_in + 1 > pv.shape[0]:
                 pv = np.concatenate((pv, np.empty(pused + m_in + 1, np.int32)))
                 pn = np.concatenate((pn, np.empty(pused + m_in + 1, np.int32)))
-            if newt.shape[0] < n_new:
-                newt = np.empty(max(n_new, 2 * newt.shape[0]), np.int32)
-            used, pused, ch = _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, newt,
-                                    owner, dist, zombie, alive, size, sums, nbad, scale, xyz, rgb, nrm, cent,
-                                    last_change, lst, stolen, tested, tslack, drift, ptr, idx, wc, ws, wn,
-                                    inv_seed)
+            if bv.shape[0] < m_in:
+                nb_ = max(m_in, 2 * bv.shape[0])
+                bv, bo = np.empty(nb_, np.int32), np.empty(nb_, np.int32)
+                bd, bsp, bdv = np.empty(nb_), np.empty(nb_), np.empty(nb_)
+            used, pused, ch = _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, owner,
+                                    dist, zombie, size, sums, nbad, scale, xyz, rgb, nrm, cent, last_change,
+                                    mask, stolen, drift, ptr, idx, wc, ws, wn, inv_seed, bv, bd, bsp, bdv, bo)
             if ch:
                 changed = True
         # PCL updateCentroid for the helpers whose leaves changed; empty ones are deleted
@@ -564,8 +546,8 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
         if with_pairs:
             raise ValueError("with_pairs needs prune=True (the pairs come from the target lists)")
         return _reference(*a)
-    lst = np.full((len(a[1]), _SLOTS), -1, np.int16 if len(a[0]) < 32767 else np.int32)
-    r = _expand(*a, lst)
+    mask = np.zeros(((len(a[0]) + 63) // 64, len(a[1])), np.uint64)  # bit h of row h // 64: in h's list
+    r = _expand(*a, mask)
     return (r[:7], r[7]) if with_pairs else r[:7]
 
 
