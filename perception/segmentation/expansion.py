@@ -12,8 +12,8 @@ helper's leaf set (a "zombie"). ``expand_reference`` computes exactly that.
   the helper's drift (summed triangle-inequality bounds on how far its centroid moved) at which the last
   failed test could first succeed. Stored distances only drop, so a target is tested only once its
   helper's drift has caught up with the bound. Lists may hold stale targets (no longer next to the
-  helper): a test that would steal one first checks the adjacency. A per-voxel bit mask of the lists
-  holding it keeps every list free of duplicates;
+  helper): a test that would steal one first checks the adjacency. Per voxel a bit mask says which
+  helpers own it or hold it in their list, so that no list holds a voxel twice;
 - a turn tests its due targets in a batch: their distances first, in a loop without branches (so that
   the voxels' cache misses overlap), then the outcomes and steals in order, then the stolen voxels'
   neighbours as new targets. Within a turn the centroid is fixed and each voxel is tested at most once,
@@ -125,7 +125,7 @@ def _centroid_move(prev, cent, h, wc, ws, wn, inv_seed):
 
 @nb.njit(cache=True)
 def _try_mask(mask, k, h):
-    """Record that h's target list holds voxel k; False if it already does."""
+    """Record that h's target list holds voxel k; False if it already does (or h owns k)."""
     b = np.uint64(1) << np.uint64(h & 63)
     if (mask[h >> 6, k] & b) != np.uint64(0):
         return False
@@ -204,7 +204,6 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
     for i in range(nd):
         v = bv[i]
         if bo[i] == h:
-            mh[v] &= nbit
             continue
         spatial = bsp[i]
         dv = bdv[i]
@@ -243,20 +242,17 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
         g = bo[i]
         owner[v] = h
         stolen[v] = turn
-        mh[v] &= nbit
         if g >= 0:
             size[g] -= 1
             last_change[g] = it
             _qsum(sums, nbad, g, -1, xyz, rgb, nrm, scale, v)
-            # v is now a target of g (it has g's voxels beside it, or is g's zombie)
-            gb = np.uint64(1) << np.uint64(g & 63)
-            if (mask[g >> 6, v] & gb) == zero:
-                mask[g >> 6, v] |= gb
-                pv[pused] = v
-                pn[pused] = phead[g]
-                phead[g] = pused
-                plen[g] += 1
-                pused += 1
+            # v is now a target of g (it has g's voxels beside it, or is g's zombie); an owned voxel is in
+            # no list of its owner, and its bit stays set
+            pv[pused] = v
+            pn[pused] = phead[g]
+            phead[g] = pused
+            plen[g] += 1
+            pused += 1
         if zombie[h] == v:
             zombie[h] = -1  # already in h's sums
         else:
@@ -272,7 +268,7 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
         for k in range(ptr[v], ptr[v + 1]):
             m = idx[k]
             x = mh[m]
-            add = (owner[m] != h) & ((x & bit) == zero)
+            add = (x & bit) == zero
             tv[used] = m
             tt[used] = -np.inf
             mh[m] = x | (bit * np.uint64(add))
@@ -344,20 +340,20 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask):
     # target lists: helper h's is (tv, tt)[seg0[h]:seg0[h] + segn[h]], voxel and bound; each turn writes
     # it anew at the end of the pool, which is compacted when mostly dead
     cap = max(1024, 4 * nv)
-    tv = np.empty(cap, np.int32)
+    tv = np.empty(cap, np.uint32)
     tt = np.empty(cap)
-    sv = np.empty(cap, np.int32)
+    sv = np.empty(cap, np.uint32)
     st = np.empty(cap)
     seg0 = np.zeros(nh, np.int64)
     segn = np.zeros(nh, np.int64)
     used = 0
     # pending targets (due at once) per helper, linked lists: voxels it lost, and those of its seeding
-    pv = np.empty(max(1024, nv, 28 * nh), np.int32)
+    pv = np.empty(max(1024, nv, 28 * nh), np.uint32)
     pn = np.empty(pv.shape[0], np.int32)
     phead = np.full(nh, -1, np.int64)
     plen = np.zeros(nh, np.int64)
     pused = 0
-    bv = np.empty(1024, np.int32)  # a turn's batch: voxel, distance, spatial term, stored distance, owner
+    bv = np.empty(1024, np.uint32)  # a turn's batch: voxel, distance, spatial term, stored distance, owner
     bd = np.empty(1024)
     bsp = np.empty(1024)
     bdv = np.empty(1024)
@@ -367,10 +363,9 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask):
         g = owner[n]
         if g >= 0:
             zombie[g] = n  # g keeps n in its leaf set (and sums) although h owns it now
-            if _try_mask(mask, n, g):
-                pused = _push(pv, pn, phead, plen, g, n, pused)
+            pused = _push(pv, pn, phead, plen, g, n, pused)
         owner[n] = h
-        mask[h >> 6, n] &= ~(np.uint64(1) << np.uint64(h & 63))
+        mask[h >> 6, n] |= np.uint64(1) << np.uint64(h & 63)
         size[h] += 1
         _qsum(sums, nbad, h, 1, xyz, rgb, nrm, scale, n)
         for k in range(ptr[n], ptr[n + 1]):
@@ -392,19 +387,19 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask):
             n_new = min(26 * m_in, 26 * nv) + 1
             if used + m_in + n_new > tv.shape[0]:
                 c2 = max(used + m_in + n_new, 2 * tv.shape[0])
-                a2 = np.empty(c2, np.int32)
+                a2 = np.empty(c2, np.uint32)
                 b2 = np.empty(c2)
                 a2[:used] = tv[:used]
                 b2[:used] = tt[:used]
                 tv, tt = a2, b2
-                sv = np.empty(c2, np.int32)
+                sv = np.empty(c2, np.uint32)
                 st = np.empty(c2)
             if pused + m_in + 1 > pv.shape[0]:
-                pv = np.concatenate((pv, np.empty(pused + m_in + 1, np.int32)))
+                pv = np.concatenate((pv, np.empty(pused + m_in + 1, np.uint32)))
                 pn = np.concatenate((pn, np.empty(pused + m_in + 1, np.int32)))
             if bv.shape[0] < m_in:
                 nb_ = max(m_in, 2 * bv.shape[0])
-                bv, bo = np.empty(nb_, np.int32), np.empty(nb_, np.int32)
+                bv, bo = np.empty(nb_, np.uint32), np.empty(nb_, np.int32)
                 bd, bsp, bdv = np.empty(nb_), np.empty(nb_), np.empty(nb_)
             used, pused, ch = _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, owner,
                                     dist, zombie, size, sums, nbad, scale, xyz, rgb, nrm, cent, last_change,
@@ -441,7 +436,7 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask):
             tt, st = st, tt
             used = u2
         if pused > pv.shape[0] // 2:  # compact the pending lists
-            p2v = np.empty(pv.shape[0], np.int32)
+            p2v = np.empty(pv.shape[0], np.uint32)
             p2n = np.empty(pv.shape[0], np.int32)
             u2 = 0
             for h in range(nh):
@@ -546,8 +541,10 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
         if with_pairs:
             raise ValueError("with_pairs needs prune=True (the pairs come from the target lists)")
         return _reference(*a)
-    mask = np.zeros(((len(a[0]) + 63) // 64, len(a[1])), np.uint64)  # bit h of row h // 64: in h's list
-    r = _expand(*a, mask)
+    # bit h of row h // 64: owned by h or in h's list
+    mask = np.zeros(((len(a[0]) + 63) // 64, len(a[1])), np.uint64)
+    # voxel indices unsigned in the lists (numba then needs no negative-index wrap)
+    r = _expand(*(a[:5] + (a[5].view(np.uint32),) + a[6:]), mask)
     return (r[:7], r[7]) if with_pairs else r[:7]
 
 
