@@ -2,11 +2,12 @@
 voxel normals of ``SupervoxelClustering::computeVoxelData`` (PCL 1.13).
 
 - grid: the bounding box of the finite (optionally transformed) points, grown to a power-of-two cube
-  centred on it; key = trunc((p - min) / resolution); leaves in depth-first (Morton, x major) order;
-  voxel xyz / rgb = mean of its points;
+  centred on it; key = trunc((p - min) / resolution); leaves in depth-first (Morton, x major) order,
+  found by a stable radix sort of the points by code; voxel xyz / rgb = mean of its points (summed in
+  input order);
 - adjacency: the 27 keys around a voxel, itself included (self first, then per forward offset the voxel
   behind and the one ahead), looked up in a dense table over each occupied (x, y) column's kz range, or
-  in the key hash table where that table would be large (a sparse grid);
+  in a hash table of the keys where that table would be large (a sparse grid);
 - normal: PCA (PCL ``eigen33``: closed-form smallest eigenvalue, eigenvector from row cross products)
   over the voxel, its neighbours and their neighbours with repeats, flipped towards the viewpoint;
   NaN only where PCL's float32 ``eigen33`` gives NaN: fewer than 3 voxels or all three row cross
@@ -20,6 +21,8 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
+
+from .prefetch import prefetch
 
 __all__ = ["VoxelGrid", "compute_voxel_normals", "covariance", "eigen33", "plane_normal", "voxelize"]
 
@@ -127,77 +130,21 @@ def _hash_slot(table_keys: np.ndarray, code: np.int64) -> np.int64:
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _point_codes(g, valid, origin, res, dims):
-    """Linear code of each point's voxel key (-1 for invalid points)."""
-    n = g.shape[0]
-    ny, nz = dims[1] + 2, dims[2] + 2
-    o0, o1, o2 = origin[0], origin[1], origin[2]
-    out = np.empty(n, np.int64)
-    for i in range(n):
-        if valid[i]:
-            kx = np.int64((g[i, 0] - o0) / res)
-            ky = np.int64((g[i, 1] - o1) / res)
-            kz = np.int64((g[i, 2] - o2) / res)
-            out[i] = ((kx + 1) * ny + (ky + 1)) * nz + (kz + 1)
-        else:
-            out[i] = -1
-    return out
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _hash_voxels(pc, size):
-    """Voxel id (first-seen order) of each point code via an open-addressing table of ``size`` slots
-    (a power of two; returned: code -> id); ok is False when the table would pass half full (the caller
-    retries bigger).
-    Kept apart from ``_point_codes``: the fused loop compiles to slower code."""
-    n = pc.shape[0]
-    table_keys = np.full(size, -1, np.int64)
-    table_vals = np.empty(size, np.int32)
-    first = np.full(n, -1, np.int64)
-    nv = 0
-    last_code = np.int64(-1)
-    last_id = -1
-    for i in range(n):
-        c = pc[i]
-        if c < 0:
-            continue
-        if c != last_code:
-            h = _hash_slot(table_keys, c)
-            if table_keys[h] == -1:
-                if 2 * (nv + 1) > size:
-                    return first, np.zeros(0, np.int64), table_keys, table_vals, False
-                table_keys[h] = c
-                table_vals[h] = nv
-                last_id = nv
-                nv += 1
-            else:
-                last_id = table_vals[h]
-            last_code = c
-        first[i] = last_id
-    codes = np.empty(nv, np.int64)
-    for u in range(size):
-        if table_keys[u] != -1:
-            codes[table_vals[u]] = table_keys[u]
-    return first, codes, table_keys, table_vals, True
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _radix_argsort(vals: np.ndarray, nbits: int) -> np.ndarray:
-    """Argsort of distinct non-negative integers below 2**nbits by LSD radix passes (several times faster
-    than numpy's comparison sort; distinct values make any sort's permutation the same)."""
-    n = vals.shape[0]
+def _radix_sort_pairs(keys: np.ndarray, vals: np.ndarray, nbits: int):
+    """Keys below 2**nbits (non-negative int64) sorted by stable LSD radix passes, with their values."""
+    n = keys.shape[0]
     npass = max(1, (nbits + 10) // 11)
     width = (nbits + npass - 1) // npass
     nb_ = 1 << width
     hist = np.zeros((npass, nb_ + 1), np.int64)
     for i in range(n):
-        v = vals[i]
+        v = keys[i]
         for p in range(npass):
             hist[p, ((v >> (p * width)) & (nb_ - 1)) + 1] += 1
-    key = vals.copy()
-    perm = np.arange(n).astype(np.int32)
+    key = keys.copy()
+    val = vals.copy()
     key2 = np.empty_like(key)
-    perm2 = np.empty_like(perm)
+    val2 = np.empty_like(val)
     for p in range(npass):
         h = hist[p]
         for d in range(nb_):
@@ -208,36 +155,103 @@ def _radix_argsort(vals: np.ndarray, nbits: int) -> np.ndarray:
             o = h[d]
             h[d] = o + 1
             key2[o] = key[i]
-            perm2[o] = perm[i]
+            val2[o] = val[i]
         key, key2 = key2, key
-        perm, perm2 = perm2, perm
-    return perm
+        val, val2 = val2, val
+    return key, val
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _grid_order(codes, ny, nz):
-    """Depth-first (Morton) order of the voxels: rank of each voxel id and the keys in rank order."""
-    nv = codes.shape[0]
-    kid = np.empty((nv, 3), np.int32)
-    mort = np.empty(nv, np.int64)
+def _point_morton(g, valid, origin, res):
+    """Depth-first (Morton) code of each valid point's voxel key, the valid points' indices and the
+    largest key component."""
+    n = g.shape[0]
+    o0, o1, o2 = origin[0], origin[1], origin[2]
+    codes = np.empty(n, np.int64)
+    sel = np.empty(n, np.int32)
+    m = 0
     kmax = 0
-    for v in range(nv):
-        c = codes[v]
-        kx, ky, kz = c // (nz * ny) - 1, (c // nz) % ny - 1, c % nz - 1
-        kid[v, 0], kid[v, 1], kid[v, 2] = kx, ky, kz
-        mort[v] = _morton(kx, ky, kz)
-        kmax = max(kmax, kx, ky, kz)
-    depth = 1
-    while (1 << depth) <= kmax:
-        depth += 1
-    order = _radix_argsort(mort, 3 * depth)
-    rank = np.empty(nv, np.int64)
+    for i in range(n):
+        if valid[i]:
+            kx = np.int64((g[i, 0] - o0) / res)
+            ky = np.int64((g[i, 1] - o1) / res)
+            kz = np.int64((g[i, 2] - o2) / res)
+            codes[m] = _morton(kx, ky, kz)
+            sel[m] = i
+            m += 1
+            kmax = max(kmax, kx, ky, kz)
+    return codes[:m], sel[:m], kmax
+
+
+_AHEAD_PTS = 8  # points ahead whose data are prefetched in the gathers
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _sorted_voxels(codes, order, g, origin, res, pts, cols, n):
+    """Voxels from the points sorted by code (stably, so each voxel's points in input order; ``order``: the
+    points' indices): keys, means (summed in point order), counts and each point's voxel rank (-1 for
+    invalid points)."""
+    m = codes.shape[0]
+    nv = 0
+    last = np.int64(-1)
+    for t in range(m):
+        c = codes[t]
+        nv += c != last
+        last = c
     keys = np.empty((nv, 3), np.int64)
+    xyz = np.empty((nv, 3))
+    rgb = np.empty((nv, 3))
+    counts = np.empty(nv, np.int64)
+    point_voxel = np.full(n, -1, np.int64)
+    o0, o1, o2 = origin[0], origin[1], origin[2]
+    r = -1
+    t = 0
+    while t < m:
+        c = codes[t]
+        r += 1
+        i = order[t]
+        keys[r, 0] = np.int64((g[i, 0] - o0) / res)
+        keys[r, 1] = np.int64((g[i, 1] - o1) / res)
+        keys[r, 2] = np.int64((g[i, 2] - o2) / res)
+        s0 = s1 = s2 = s3 = s4 = s5 = 0.0
+        k = 0
+        while t < m and codes[t] == c:
+            i = order[t]
+            ia = order[min(t + _AHEAD_PTS, m - 1)]
+            prefetch(pts, ia)
+            prefetch(cols, ia)
+            prefetch(point_voxel, ia)
+            s0 += pts[i, 0]
+            s1 += pts[i, 1]
+            s2 += pts[i, 2]
+            s3 += cols[i, 0]
+            s4 += cols[i, 1]
+            s5 += cols[i, 2]
+            point_voxel[i] = r
+            k += 1
+            t += 1
+        counts[r] = k
+        xyz[r, 0], xyz[r, 1], xyz[r, 2] = s0 / k, s1 / k, s2 / k
+        rgb[r, 0], rgb[r, 1], rgb[r, 2] = s3 / k, s4 / k, s5 / k
+    return keys, xyz, rgb, counts, point_voxel
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _rank_hash(keys, ny, nz):
+    """Open-addressing table (power-of-two size, at most half full) of linear key code -> voxel rank."""
+    nv = keys.shape[0]
+    size = 1024
+    while size < 2 * nv:
+        size *= 2
+    table_keys = np.full(size, -1, np.int64)
+    table_vals = np.empty(size, np.int32)
     for r in range(nv):
-        v = order[r]
-        rank[v] = r
-        keys[r, 0], keys[r, 1], keys[r, 2] = kid[v, 0], kid[v, 1], kid[v, 2]
-    return rank, keys
+        c = ((keys[r, 0] + 1) * ny + keys[r, 1] + 1) * nz + keys[r, 2] + 1
+        h = _hash_slot(table_keys, c)
+        table_keys[h] = c
+        table_vals[h] = r
+    return table_keys, table_vals
+
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -287,7 +301,7 @@ _NBR_ORDER = np.array([9 * (s * dx + 1) + 3 * (s * dy + 1) + s * dz + 1 for dx, 
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals, rank):
+def _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals):
     """Neighbour CSR in rank order (see ``_NBR_ORDER``) from the column table, or where that is empty
     from probes of the code -> voxel id hash table."""
     nv = keys.shape[0]
@@ -312,7 +326,7 @@ def _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals, rank):
             for e in range(27):
                 t = code + ((e // 9 - 1) * ny + (e // 3) % 3 - 1) * nz + e % 3 - 1
                 h = _hash_slot(hash_keys, t)
-                nb27[e] = rank[hash_vals[h]] if hash_keys[h] == t else -1
+                nb27[e] = hash_vals[h] if hash_keys[h] == t else -1
         ptr[r] = p
         idx[p] = r
         p += 1
@@ -322,36 +336,6 @@ def _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals, rank):
             p += v >= 0
     ptr[nv] = p
     return ptr, idx[:p]
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _grid_means(first, rank_id, pts, cols):
-    """Voxel means of the points (summed in point order, per first-seen voxel id for locality) and counts
-    in rank order; ``first`` (voxel id per point) is overwritten with the voxel rank and returned."""
-    nv = rank_id.shape[0]
-    n = first.shape[0]
-    sums = np.zeros((nv, 6))
-    cnt = np.zeros(nv, np.int64)
-    for i in range(n):
-        v = first[i]
-        if v >= 0:
-            cnt[v] += 1
-            for d in range(3):
-                sums[v, d] += pts[i, d]
-                sums[v, 3 + d] += cols[i, d]
-    xyz = np.empty((nv, 3))
-    rgb = np.empty((nv, 3))
-    counts = np.empty(nv, np.int64)
-    for v in range(nv):
-        r = rank_id[v]
-        counts[r] = cnt[v]
-        for d in range(3):
-            xyz[r, d] = sums[v, d] / cnt[v]
-            rgb[r, d] = sums[v, 3 + d] / cnt[v]
-    for i in range(n):
-        if first[i] >= 0:
-            first[i] = rank_id[first[i]]
-    return first, xyz, rgb, counts
 
 
 def voxelize(
@@ -374,23 +358,24 @@ def voxelize(
     dims = np.floor((hi - origin) / res).astype(np.int64) + 1
     if dims.max() >= (1 << 21) or np.prod(dims.astype(float) + 2) >= 2.0**62:
         raise ValueError(f"voxel_resolution={resolution} gives too many voxels along an axis: {dims}")
-    size = 1024
-    while size < n:  # at most half full for up to n / 2 voxels (noisy depth fills ~n / 2)
-        size *= 2
-    pc = _point_codes(g, valid, origin, res, dims)
-    first, codes, hash_keys, hash_vals, ok = _hash_voxels(pc, size)
-    while not ok:
-        size *= 4
-        first, codes, hash_keys, hash_vals, ok = _hash_voxels(pc, size)
+    codes, sel, kmax = _point_morton(g, valid, origin, res)
+    depth = 1
+    while (1 << depth) <= kmax:
+        depth += 1
+    codes, order = _radix_sort_pairs(codes, sel, 3 * depth)
+    keys, xyz, rgb, cnt, point_voxel = _sorted_voxels(
+        codes, order, g, origin, res, p32, np.ascontiguousarray(colors255, dtype=np.float32), n)
     nx, ny, nz = int(dims[0]) + 2, int(dims[1]) + 2, int(dims[2]) + 2
-    rank, keys = _grid_order(codes, ny, nz)
-    max_size = 16 * len(codes) + (1 << 16)  # else probe the hash table: slower, but memory stays O(n)
+    max_size = 16 * len(keys) + (1 << 16)  # else probe a hash table: slower, but memory stays O(n)
     if nx * ny <= max_size:
         colmap, cols, tab = _column_table(keys, nx, ny, max_size)
     else:
         colmap, cols, tab = np.zeros(0, np.int32), np.zeros((0, 3), np.int64), np.zeros(0, np.int32)
-    ptr, idx = _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals, rank)
-    point_voxel, xyz, rgb, cnt = _grid_means(first, rank, p32, np.ascontiguousarray(colors255, dtype=np.float32))
+    if tab.shape[0] > 0:
+        hash_keys, hash_vals = np.zeros(0, np.int64), np.zeros(0, np.int32)
+    else:
+        hash_keys, hash_vals = _rank_hash(keys, ny, nz)
+    ptr, idx = _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals)
     return VoxelGrid(xyz, rgb, keys, point_voxel, cnt, ptr, idx)
 
 
