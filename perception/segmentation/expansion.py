@@ -150,10 +150,9 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
           inv_seed, bv, bd, bsp, bdv, bo):
     """Helper h's turn: its pending targets and its list's due ones are tested, the others kept; the list
     is rewritten at ``used`` (the caller reserved the room; bv.. hold the batch). Returns (used, pused,
-    changed)."""
+    changed, ns): the voxels stolen are ``bv[:ns]``, for ``_new_targets``."""
     changed = False
     zt = zombie[h]  # a leaf for the whole turn, even if h steals it back in it
-    out0 = used
     dh = drift[h]
     mh = mask[h >> 6]
     bit = np.uint64(1) << np.uint64(h & 63)
@@ -262,7 +261,16 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
         changed = True
         bv[ns] = v  # the stolen ones, over spent batch entries (ns <= i)
         ns += 1
-    # the stolen voxels' other neighbours: h's targets from the next turn on (appended without branches)
+    return used, pused, changed, ns
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _new_targets(h, used, ns, bv, tv, tt, mask, ptr, idx):
+    """The neighbours of the voxels h stole in its turn (``bv[:ns]``) that it neither owns nor lists: its
+    targets from the next turn on, appended at ``used`` without branches (room for 26 per voxel + 1)."""
+    mh = mask[h >> 6]
+    bit = np.uint64(1) << np.uint64(h & 63)
+    zero = np.uint64(0)
     for i in range(ns):
         v = bv[i]
         for k in range(ptr[v], ptr[v + 1]):
@@ -273,9 +281,18 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
             tt[used] = -np.inf
             mh[m] = x | (bit * np.uint64(add))
             used += np.int64(add)
-    seg0[h] = out0
-    segn[h] = used - out0
-    return used, pused, changed
+    return used
+
+
+@nb.njit(cache=True)
+def _grown(tv, tt, used, need):
+    """The pool (tv, tt) moved to one with room for ``need`` entries (at least twice as large)."""
+    c2 = max(need, 2 * tv.shape[0])
+    a2 = np.empty(c2, np.uint32)
+    b2 = np.empty(c2)
+    a2[:used] = tv[:used]
+    b2[:used] = tt[:used]
+    return a2, b2
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -320,12 +337,14 @@ def _target_pairs(alive, zombie, owner, tv, seg0, segn, pv, pn, phead, ptr, idx)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask):
+def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, owner, dist, stolen, tv, tt,
+            pv, pn):
     nv = xyz.shape[0]
     nh = seeds.shape[0]
     scale = fixed_point_scales(xyz, rgb, nrm)
-    owner = np.full(nv, -1, np.int32)
-    dist = np.full(nv, np.inf)
+    owner[:] = -1
+    dist[:] = np.inf
+    mask[:] = 0
     zombie = np.full(nh, -1, np.int64)
     alive = np.ones(nh, np.bool_)
     size = np.zeros(nh, np.int64)
@@ -333,23 +352,16 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask):
     nbad = np.zeros((nh, 3), np.int64)
     cent = np.zeros((nh, 9))  # PCL's helpers start with a zero centroid
     last_change = np.zeros(nh, np.int64)
-    stolen = np.full(nv, -1, np.int32)  # turn in which a voxel was last stolen
+    stolen[:] = -1  # turn in which a voxel was last stolen
     inv_seed = 1.0 / seed_res
     drift = np.zeros(nh)
     prev = np.empty(9)
     # target lists: helper h's is (tv, tt)[seg0[h]:seg0[h] + segn[h]], voxel and bound; each turn writes
     # it anew at the end of the pool, which is compacted when mostly dead
-    cap = max(1024, 4 * nv)
-    tv = np.empty(cap, np.uint32)
-    tt = np.empty(cap)
-    sv = np.empty(cap, np.uint32)
-    st = np.empty(cap)
     seg0 = np.zeros(nh, np.int64)
     segn = np.zeros(nh, np.int64)
     used = 0
     # pending targets (due at once) per helper, linked lists: voxels it lost, and those of its seeding
-    pv = np.empty(max(1024, nv, 28 * nh), np.uint32)
-    pn = np.empty(pv.shape[0], np.int32)
     phead = np.full(nh, -1, np.int64)
     plen = np.zeros(nh, np.int64)
     pused = 0
@@ -382,18 +394,10 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask):
             if it >= 3 and last_change[h] < it - 1:
                 continue  # same leaves and centroid as in the previous round: no steal possible
             turn += 1
-            # room: the list and pending rewritten, <= 26 new targets and 1 lost voxel per steal
+            # room: the list and pending rewritten, 1 lost voxel per steal
             m_in = segn[h] + plen[h]
-            n_new = min(26 * m_in, 26 * nv) + 1
-            if used + m_in + n_new > tv.shape[0]:
-                c2 = max(used + m_in + n_new, 2 * tv.shape[0])
-                a2 = np.empty(c2, np.uint32)
-                b2 = np.empty(c2)
-                a2[:used] = tv[:used]
-                b2[:used] = tt[:used]
-                tv, tt = a2, b2
-                sv = np.empty(c2, np.uint32)
-                st = np.empty(c2)
+            if used + m_in + 1 > tv.shape[0]:
+                tv, tt = _grown(tv, tt, used, used + m_in + 1)
             if pused + m_in + 1 > pv.shape[0]:
                 pv = np.concatenate((pv, np.empty(pused + m_in + 1, np.uint32)))
                 pn = np.concatenate((pn, np.empty(pused + m_in + 1, np.int32)))
@@ -401,9 +405,15 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask):
                 nb_ = max(m_in, 2 * bv.shape[0])
                 bv, bo = np.empty(nb_, np.uint32), np.empty(nb_, np.int32)
                 bd, bsp, bdv = np.empty(nb_), np.empty(nb_), np.empty(nb_)
-            used, pused, ch = _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, owner,
-                                    dist, zombie, size, sums, nbad, scale, xyz, rgb, nrm, cent, last_change,
-                                    mask, stolen, drift, ptr, idx, wc, ws, wn, inv_seed, bv, bd, bsp, bdv, bo)
+            out0 = used
+            used, pused, ch, ns = _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, owner,
+                                        dist, zombie, size, sums, nbad, scale, xyz, rgb, nrm, cent, last_change,
+                                        mask, stolen, drift, ptr, idx, wc, ws, wn, inv_seed, bv, bd, bsp, bdv, bo)
+            if used + 26 * ns + 1 > tv.shape[0]:  # <= 26 new targets per steal
+                tv, tt = _grown(tv, tt, used, used + 26 * ns + 1)
+            used = _new_targets(h, used, ns, bv, tv, tt, mask, ptr, idx)
+            seg0[h] = out0
+            segn[h] = used - out0
             if ch:
                 changed = True
         # PCL updateCentroid for the helpers whose leaves changed; empty ones are deleted
@@ -423,17 +433,15 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask):
         live = 0
         for h in range(nh):
             live += segn[h]
-        if used > 3 * live + 1024:  # compact the lists
+        if used > 3 * live + 1024:  # compact the lists in place: lists in pool order, each moves down
             u2 = 0
-            for h in range(nh):
+            for h in np.argsort(seg0):
                 a0 = seg0[h]
                 seg0[h] = u2
                 for r in range(a0, a0 + segn[h]):
-                    sv[u2] = tv[r]
-                    st[u2] = tt[r]
+                    tv[u2] = tv[r]
+                    tt[u2] = tt[r]
                     u2 += 1
-            tv, sv = sv, tv
-            tt, st = st, tt
             used = u2
         if pused > pv.shape[0] // 2:  # compact the pending lists
             p2v = np.empty(pv.shape[0], np.uint32)
@@ -525,6 +533,18 @@ def _reference(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):
     return owner, alive, zombie, cent[:, :3].copy(), cent[:, 3:6].copy(), cent[:, 6:].copy(), rounds
 
 
+def _arena(specs):
+    """Arrays of the given (length, dtype) as 64-byte aligned views of one numpy buffer."""
+    offsets, total = [], 0
+    for n, dtype in specs:
+        total = -(-total // 64) * 64
+        offsets.append(total)
+        total += n * np.dtype(dtype).itemsize
+    buf = np.empty(total + 64, np.uint8)
+    base = -buf.ctypes.data % 64
+    return [buf[base + o:base + o + n * np.dtype(dt).itemsize].view(dt) for (n, dt), o in zip(specs, offsets)]
+
+
 def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, prune=True,
                        with_pairs=False):
     """VCCS expansion of the seeds over the voxel graph (CSR ``ptr``/``idx``, self included).
@@ -541,10 +561,17 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
         if with_pairs:
             raise ValueError("with_pairs needs prune=True (the pairs come from the target lists)")
         return _reference(*a)
-    # bit h of row h // 64: owned by h or in h's list
-    mask = np.zeros(((len(a[0]) + 63) // 64, len(a[1])), np.uint64)
-    # voxel indices unsigned in the lists (numba then needs no negative-index wrap)
-    r = _expand(*(a[:5] + (a[5].view(np.uint32),) + a[6:]), mask)
+    nv, nh = len(a[1]), len(a[0])
+    cap = max(1024, 4 * nv)
+    # work arrays in one numpy buffer (numpy asks for huge pages: far fewer page faults than numba's
+    # allocations); mask: bit h of row h // 64 = owned by h or in h's list; tv, tt: the target lists' pool
+    # (voxel, bound); pv, pn: the pending lists' pool (voxel, next). Voxel indices are unsigned in the
+    # lists (numba then needs no negative-index wrap).
+    work = _arena([((nh + 63) // 64 * nv, np.uint64), (nv, np.int32), (nv, np.float64), (nv, np.int32),
+                   (cap, np.uint32), (cap, np.float64), (max(1024, nv, 28 * nh), np.uint32),
+                   (max(1024, nv, 28 * nh), np.int32)])
+    work[0] = work[0].reshape((nh + 63) // 64, nv)
+    r = _expand(*(a[:5] + (a[5].view(np.uint32),) + a[6:]), *work)
     return (r[:7], r[7]) if with_pairs else r[:7]
 
 
