@@ -25,7 +25,7 @@ import numba as nb
 import numpy as np
 
 from .expansion import expand_supervoxels
-from .voxel_grid import VoxelGrid, _morton, compute_voxel_normals, voxelize
+from .voxel_grid import VoxelGrid, _morton, _radix_sort_pairs, compute_voxel_normals, voxelize
 
 __all__ = ["VCCSResult", "expand_supervoxels", "select_seeds", "supervoxel_clustering"]
 
@@ -54,15 +54,24 @@ class VCCSResult:
 # seeds
 
 
+@nb.njit(cache=True, inline="always")
+def _f32(x):
+    """A coordinate as PCL's float32 cloud holds it."""
+    return np.float64(np.float32(x))
+
+
 @nb.njit(cache=True, error_model="numpy")
-def _seed_octree_min(pts: np.ndarray, res: float):
+def _seed_octree_min(xyz: np.ndarray, res: float):
     """Replay PCL's incremental ``adoptBoundingBoxToPoint`` of the seed octree; returns its min corner."""
     eps = 1.1920928955078125e-07
-    mn = pts[0] - res
-    mx = pts[0] + res
+    mn = np.empty(3)
+    mx = np.empty(3)
+    for d in range(3):
+        mn[d] = _f32(xyz[0, d]) - res
+        mx[d] = _f32(xyz[0, d]) + res
     depth = 1
-    for i in range(1, pts.shape[0]):
-        p0, p1, p2 = pts[i, 0], pts[i, 1], pts[i, 2]
+    for i in range(1, xyz.shape[0]):
+        p0, p1, p2 = _f32(xyz[i, 0]), _f32(xyz[i, 1]), _f32(xyz[i, 2])
         while True:
             up0, up1, up2 = p0 >= mx[0], p1 >= mx[1], p2 >= mx[2]
             if not (up0 or up1 or up2 or p0 < mn[0] or p1 < mn[1] or p2 < mn[2]):
@@ -81,27 +90,36 @@ def _seed_octree_min(pts: np.ndarray, res: float):
     return mn
 
 
+@nb.njit(cache=True, inline="always")
+def _seed_key(xyz, v, mn, sres, a):
+    return np.int64((_f32(xyz[v, a]) - mn[a]) / sres)
+
+
 @nb.njit(cache=True, error_model="numpy")
-def _seed_keys(pts, mn, sres):
-    nv = pts.shape[0]
-    keys = np.empty((nv, 3), np.int64)
+def _seed_codes(xyz, mn, sres):
+    """Seed-octree (Morton) code of each voxel's cell, and the voxels' indices; the largest key component."""
+    nv = xyz.shape[0]
     mort = np.empty(nv, np.int64)
+    ids = np.empty(nv, np.int32)
+    kmax = 0
     for v in range(nv):
-        for a in range(3):
-            keys[v, a] = np.int64((pts[v, a] - mn[a]) / sres)
-        mort[v] = _morton(keys[v, 0], keys[v, 1], keys[v, 2])
-    return keys, mort
+        kx, ky, kz = _seed_key(xyz, v, mn, sres, 0), _seed_key(xyz, v, mn, sres, 1), _seed_key(xyz, v, mn, sres, 2)
+        mort[v] = _morton(kx, ky, kz)
+        ids[v] = v
+        kmax = max(kmax, kx, ky, kz)
+    return mort, ids, kmax
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _seed_kernel(pts, keys, mort, order, mn, sres, radius, min_points):
-    nv = pts.shape[0]
+def _seed_kernel(xyz, mort, order, mn, sres, radius, min_points):
+    """Seeds from the voxels sorted by cell code (``mort`` sorted, ``order`` the voxel of each)."""
+    nv = xyz.shape[0]
     # occupied seed cells in depth-first (Morton) order, with their voxels (CSR)
     cell_codes = np.empty(nv, np.int64)
     cell_ptr = np.empty(nv + 1, np.int64)
     nc = 0
     for r in range(nv):
-        c = mort[order[r]]
+        c = mort[r]
         if nc == 0 or cell_codes[nc - 1] != c:
             cell_codes[nc] = c
             cell_ptr[nc] = r
@@ -115,14 +133,15 @@ def _seed_kernel(pts, keys, mort, order, mn, sres, radius, min_points):
     # (nearest voxel) or within the radius (count); _CELL_MARGIN covers float rounding of keys and centre
     face = max(0.5 * sres - _CELL_MARGIN, 0.0) ** 2
     for ci in range(nc):
-        k0 = keys[order[cell_ptr[ci]]]
+        v0 = order[cell_ptr[ci]]
+        k0 = (_seed_key(xyz, v0, mn, sres, 0), _seed_key(xyz, v0, mn, sres, 1), _seed_key(xyz, v0, mn, sres, 2))
         c0 = np.float32((k0[0] + 0.5) * sres + mn[0])  # leaf centre, as float
         c1 = np.float32((k0[1] + 0.5) * sres + mn[1])
         c2 = np.float32((k0[2] + 0.5) * sres + mn[2])
         best, best_d = -1, np.inf
         for r in range(cell_ptr[ci], cell_ptr[ci + 1]):
             v = order[r]
-            d = (pts[v, 0] - c0) ** 2 + (pts[v, 1] - c1) ** 2 + (pts[v, 2] - c2) ** 2
+            d = (_f32(xyz[v, 0]) - c0) ** 2 + (_f32(xyz[v, 1]) - c1) ** 2 + (_f32(xyz[v, 2]) - c2) ** 2
             if d < best_d or (d == best_d and v < best):
                 best, best_d = v, d
         for dx in range(-1, 2):
@@ -140,12 +159,13 @@ def _seed_kernel(pts, keys, mort, order, mn, sres, radius, min_points):
                         continue
                     for r in range(cell_ptr[j], cell_ptr[j + 1]):
                         v = order[r]
-                        d = (pts[v, 0] - c0) ** 2 + (pts[v, 1] - c1) ** 2 + (pts[v, 2] - c2) ** 2
+                        d = (_f32(xyz[v, 0]) - c0) ** 2 + (_f32(xyz[v, 1]) - c1) ** 2 + (_f32(xyz[v, 2]) - c2) ** 2
                         if d < best_d or (d == best_d and v < best):
                             best, best_d = v, d
         # voxels within radius of the seed voxel (the ball spans the seed's cell and its neighbours)
-        kp = keys[best]
-        b0, b1, b2 = pts[best, 0], pts[best, 1], pts[best, 2]
+        kp = (_seed_key(xyz, best, mn, sres, 0), _seed_key(xyz, best, mn, sres, 1),
+              _seed_key(xyz, best, mn, sres, 2))
+        b0, b1, b2 = _f32(xyz[best, 0]), _f32(xyz[best, 1]), _f32(xyz[best, 2])
         cnt = 0
         for dx in range(-1, 2):
             for dy in range(-1, 2):
@@ -168,7 +188,7 @@ def _seed_kernel(pts, keys, mort, order, mn, sres, radius, min_points):
                         continue
                     for r in range(cell_ptr[j], cell_ptr[j + 1]):
                         v = order[r]
-                        d = (pts[v, 0] - b0) ** 2 + (pts[v, 1] - b1) ** 2 + (pts[v, 2] - b2) ** 2
+                        d = (_f32(xyz[v, 0]) - b0) ** 2 + (_f32(xyz[v, 1]) - b1) ** 2 + (_f32(xyz[v, 2]) - b2) ** 2
                         if d <= r2:
                             cnt += 1
         if cnt > min_points:
@@ -183,12 +203,14 @@ def select_seeds(xyz: np.ndarray, voxel_resolution: float, seed_resolution: floa
         return np.zeros(0, np.int64)
     sres = float(np.float32(seed_resolution))
     vres = float(np.float32(voxel_resolution))
-    pts = xyz.astype(np.float32).astype(np.float64)
-    mn = _seed_octree_min(pts, sres)
+    xyz = np.ascontiguousarray(xyz, np.float64)
+    mn = _seed_octree_min(xyz, sres)
     radius = np.float32(0.5) * np.float32(sres)
     min_points = np.float32(0.05) * radius * radius * np.float32(3.1415926536) / np.float32(vres * vres)
-    keys, mort = _seed_keys(pts, mn, sres)
-    return _seed_kernel(pts, keys, mort, np.argsort(mort), mn, sres, float(radius), float(min_points))
+    mort, ids, kmax = _seed_codes(xyz, mn, sres)
+    depth = max(int(kmax).bit_length(), 1)
+    mort, order = _radix_sort_pairs(mort, ids, 3 * depth)  # any sort would do: ties are broken by index
+    return _seed_kernel(xyz, mort, order, mn, sres, float(radius), float(min_points))
 
 
 @nb.njit(cache=True)
