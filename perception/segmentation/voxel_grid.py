@@ -419,7 +419,8 @@ def _eigen33_root(c2_3, rho, sqrt_q, half_b, quadratic):
 
 @nb.njit(cache=True, inline="always")
 def _eigen33_vector(r0, s00, s01, s02, s11, s12, s22):
-    """eigen33, part 3: the unit eigenvector of root r0, the longest row cross product (NaN if all zero)."""
+    """eigen33, part 3: the unit eigenvector of root r0, the longest row cross product (NaN if all zero);
+    selects instead of branches, so that loops over it vectorise."""
     s00 -= r0
     s11 -= r0
     s22 -= r0
@@ -430,15 +431,14 @@ def _eigen33_vector(r0, s00, s01, s02, s11, s12, s22):
     la = np.sqrt(ax * ax + ay * ay + az * az)
     lb = np.sqrt(bx * bx + by * by + bz * bz)
     lc = np.sqrt(cx * cx + cy * cy + cz * cz)
-    if la >= lb and la >= lc:
-        best, nx, ny, nz = la, ax, ay, az
-    elif lb >= lc:
-        best, nx, ny, nz = lb, bx, by, bz
-    else:
-        best, nx, ny, nz = lc, cx, cy, cz
-    if best > 0.0:
-        return nx / best, ny / best, nz / best
-    return np.nan, np.nan, np.nan
+    pa = (la >= lb) & (la >= lc)
+    pb = lb >= lc
+    best = la if pa else (lb if pb else lc)
+    nx = ax if pa else (bx if pb else cx)
+    ny = ay if pa else (by if pb else cy)
+    nz = az if pa else (bz if pb else cz)
+    ok = best > 0.0
+    return nx / best if ok else np.nan, ny / best if ok else np.nan, nz / best if ok else np.nan
 
 
 @nb.njit(cache=True, inline="always")
@@ -468,13 +468,13 @@ def covariance(n, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz):
 
 @nb.njit(cache=True, inline="always")
 def _flip_towards(nx, ny, nz, cx, cy, cz, vx, vy, vz):
-    """Normal n flipped to face v as seen from c, renormalised (PCL flipNormalTowardsViewpoint)."""
-    if (vx - cx) * nx + (vy - cy) * ny + (vz - cz) * nz < 0:
-        nx, ny, nz = -nx, -ny, -nz
+    """Normal n flipped to face v as seen from c, renormalised (PCL flipNormalTowardsViewpoint); selects
+    instead of branches."""
+    neg = (vx - cx) * nx + (vy - cy) * ny + (vz - cz) * nz < 0
+    nx, ny, nz = -nx if neg else nx, -ny if neg else ny, -nz if neg else nz
     ln = np.sqrt(nx * nx + ny * ny + nz * nz)
-    if ln > 0:
-        nx, ny, nz = nx / ln, ny / ln, nz / ln
-    return nx, ny, nz
+    pos = ln > 0
+    return nx / ln if pos else nx, ny / ln if pos else ny, nz / ln if pos else nz
 
 
 @nb.njit(cache=True, inline="always")
@@ -503,8 +503,9 @@ def plane_normal(n: float, s1: np.ndarray, s2: np.ndarray, centroid: np.ndarray,
 
 @nb.njit(cache=True, error_model="numpy")
 def _neighbour_moments(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, nsum: np.ndarray) -> None:
-    """nsum = sums of the moments (x, y, z, xx, xy, xz, yy, yz, zz) about voxel 0 over each neighbour list,
-    in list order; a neighbour's moments are recomputed from xyz (cheaper than a stored (V, 9) array)."""
+    """nsum[:, :9] = sums of the moments (x, y, z, xx, xy, xz, yy, yz, zz) about voxel 0 over each neighbour
+    list, in list order (a neighbour's moments are recomputed from xyz: cheaper than a stored (V, 9)
+    array); nsum[:, 9] = the list's length."""
     nv = xyz.shape[0]
     rx, ry, rz = xyz[0, 0], xyz[0, 1], xyz[0, 2]
     for v in range(nv):
@@ -523,6 +524,7 @@ def _neighbour_moments(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, nsum: 
             a9 += z * z
         nsum[v, 0], nsum[v, 1], nsum[v, 2], nsum[v, 3], nsum[v, 4] = a1, a2, a3, a4, a5
         nsum[v, 5], nsum[v, 6], nsum[v, 7], nsum[v, 8] = a6, a7, a8, a9
+        nsum[v, 9] = ptr[v + 1] - ptr[v]
     return nsum
 
 
@@ -531,19 +533,23 @@ _BLOCK = 64  # voxels per stage of the normals loop
 
 @nb.njit(cache=True, error_model="numpy")
 def _normals_kernel(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, viewpoint: np.ndarray,
-                    nsum: np.ndarray) -> np.ndarray:
-    """Voxel normals from the second pass of neighbour sums (nsum: (V, 9) scratch), with eigen33 split into
-    stages that each run over a block of voxels, so that the core overlaps voxels' long dependency chains."""
+                    nsum: np.ndarray, normals: np.ndarray) -> None:
+    """Voxel normals (into ``normals``) from the second pass of neighbour sums (nsum: (V, 10) scratch), with
+    eigen33 split into stages that each run over a block of voxels, so that the core overlaps voxels' long
+    dependency chains."""
     nv = xyz.shape[0]
-    normals = np.empty((nv, 3))
     if nv == 0:
-        return normals
+        return
     _neighbour_moments(xyz, ptr, idx, nsum)
     rx, ry, rz = xyz[0, 0], xyz[0, 1], xyz[0, 2]
     vx, vy, vz = viewpoint[0] - rx, viewpoint[1] - ry, viewpoint[2] - rz
-    w = np.empty((_BLOCK, 10))
+    # per block, structure-of-arrays stages (sm: sums and count, wk: eigen33's terms, p: the voxels) so
+    # that the arithmetic ones vectorise; the gathers and the roots' trigonometry stay scalar
+    sm = np.empty((10, _BLOCK))
+    wk = np.empty((10, _BLOCK))
     quad = np.empty(_BLOCK, np.bool_)
     root = np.empty(_BLOCK)
+    p = np.empty((3, _BLOCK))
     for b in range(0, nv, _BLOCK):
         m = min(_BLOCK, nv - b)
         for i in range(m):
@@ -552,13 +558,14 @@ def _normals_kernel(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, viewpoint
             # is exact as an integer
             v = b + i
             x, y, z = xyz[v, 0] - rx, xyz[v, 1] - ry, xyz[v, 2] - rz
-            cnt = 1 + ptr[v + 1] - ptr[v]
+            p[0, i], p[1, i], p[2, i] = x, y, z
+            cnt = 1.0 + nsum[v, 9]
             a1, a2, a3 = x + nsum[v, 0], y + nsum[v, 1], z + nsum[v, 2]
             a4, a5, a6 = x * x + nsum[v, 3], x * y + nsum[v, 4], x * z + nsum[v, 5]
             a7, a8, a9 = y * y + nsum[v, 6], y * z + nsum[v, 7], z * z + nsum[v, 8]
             for j in range(ptr[v], ptr[v + 1]):
                 n = idx[j]
-                cnt += ptr[n + 1] - ptr[n]
+                cnt += nsum[n, 9]
                 a1 += nsum[n, 0]
                 a2 += nsum[n, 1]
                 a3 += nsum[n, 2]
@@ -568,22 +575,27 @@ def _normals_kernel(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, viewpoint
                 a7 += nsum[n, 6]
                 a8 += nsum[n, 7]
                 a9 += nsum[n, 8]
-            a00, a01, a02, a11, a12, a22 = covariance(float(cnt), a1, a2, a3, a4, a5, a6, a7, a8, a9)
-            (_, w[i, 0], w[i, 1], w[i, 2], w[i, 3], w[i, 4], w[i, 5], w[i, 6], w[i, 7], w[i, 8], w[i, 9],
+            sm[0, i], sm[1, i], sm[2, i], sm[3, i], sm[4, i] = a1, a2, a3, a4, a5
+            sm[5, i], sm[6, i], sm[7, i], sm[8, i], sm[9, i] = a6, a7, a8, a9, cnt
+        for i in range(m):
+            a00, a01, a02, a11, a12, a22 = covariance(sm[9, i], sm[0, i], sm[1, i], sm[2, i], sm[3, i], sm[4, i],
+                                                      sm[5, i], sm[6, i], sm[7, i], sm[8, i])
+            (_, wk[0, i], wk[1, i], wk[2, i], wk[3, i], wk[4, i], wk[5, i], wk[6, i], wk[7, i], wk[8, i], wk[9, i],
              quad[i]) = _eigen33_cubic(a00, a01, a02, a11, a12, a22)
         for i in range(m):
-            root[i] = _eigen33_root(w[i, 6], w[i, 7], w[i, 8], w[i, 9], quad[i])
+            root[i] = _eigen33_root(wk[6, i], wk[7, i], wk[8, i], wk[9, i], quad[i])
         for i in range(m):
-            v = b + i
-            nx, ny, nz = _eigen33_vector(root[i], w[i, 0], w[i, 1], w[i, 2], w[i, 3], w[i, 4], w[i, 5])
-            nx, ny, nz = _flip_towards(nx, ny, nz, xyz[v, 0] - rx, xyz[v, 1] - ry, xyz[v, 2] - rz, vx, vy, vz)
-            normals[v, 0], normals[v, 1], normals[v, 2] = nx, ny, nz
-    return normals
+            nx, ny, nz = _eigen33_vector(root[i], wk[0, i], wk[1, i], wk[2, i], wk[3, i], wk[4, i], wk[5, i])
+            wk[0, i], wk[1, i], wk[2, i] = _flip_towards(nx, ny, nz, p[0, i], p[1, i], p[2, i], vx, vy, vz)
+        for i in range(m):
+            normals[b + i, 0], normals[b + i, 1], normals[b + i, 2] = wk[0, i], wk[1, i], wk[2, i]
 
 
 def compute_voxel_normals(grid: VoxelGrid, viewpoint: np.ndarray | None = None) -> np.ndarray:
     """Voxel normals as PCL's ``computeVoxelData`` (neighbours and neighbours' neighbours)."""
     vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, np.float64)
     # numpy (unlike numba) asks for transparent huge pages on large arrays: far fewer page faults
-    nsum = np.empty((len(grid.xyz), 9))
-    return _normals_kernel(grid.xyz, grid.nbr_ptr, grid.nbr_idx, vp, nsum)
+    nsum = np.empty((len(grid.xyz), 10))
+    normals = np.empty((len(grid.xyz), 3))
+    _normals_kernel(grid.xyz, grid.nbr_ptr, grid.nbr_idx, vp, nsum, normals)
+    return normals
