@@ -69,3 +69,31 @@ def test_normals_match_pca_of_index_lists() -> None:
         ref = e[:, 0] if np.dot(vp - g.xyz[r], e[:, 0]) >= 0 else -e[:, 0]
         if w[1] - w[0] > 1e-3 * w[2]:  # a well-defined smallest direction
             np.testing.assert_allclose(normals[r], ref, atol=1e-4)
+
+
+@pytest.mark.parametrize("name", ["compact", "wide", "planes", "image-ordered"])
+def test_point_sort_and_run_sort_agree(name: str, monkeypatch) -> None:
+    """voxelize sorts the points (short runs of points in one voxel) or the runs (long runs): the same
+    grid, bit for bit, either way; the means are summed in input order."""
+    import perception.segmentation.voxel_grid as vg
+
+    rng = np.random.default_rng(5)
+    if name == "image-ordered":  # a depth image's rows: long runs, some invalid points
+        u, v = np.meshgrid(np.linspace(-0.5, 0.5, 160), np.linspace(-0.4, 0.4, 120))
+        z = 1.5 + 0.1 * np.sin(4 * u) + rng.normal(scale=0.002, size=u.shape)
+        pts = np.stack([u * z, v * z, z], -1).reshape(-1, 3)
+        pts[rng.random(len(pts)) < 0.05] = np.nan
+    else:
+        pts = _clouds()[name]
+    cols = rng.integers(0, 256, size=(len(pts), 3)).astype(np.uint8)
+    grids = []
+    for ratio in (-1.0, 2.0):  # always the points / always the runs
+        monkeypatch.setattr(vg, "_RUNS_PER_POINT", ratio)
+        grids.append(voxelize(pts, cols, 0.01))
+    for f in ("xyz", "rgb", "keys", "point_voxel", "counts", "nbr_ptr", "nbr_idx"):
+        np.testing.assert_array_equal(getattr(grids[0], f), getattr(grids[1], f), err_msg=f)
+    ok = grids[0].point_voxel >= 0
+    assert ok.sum() == np.isfinite(pts).all(1).sum()
+    r = grids[0].point_voxel[ok][0]
+    np.testing.assert_array_equal(grids[0].rgb[r], cols[grids[0].point_voxel == r].astype(np.float64).mean(0))
+    assert grids[0].counts[r] == (grids[0].point_voxel == r).sum()

@@ -3,8 +3,8 @@ voxel normals of ``SupervoxelClustering::computeVoxelData`` (PCL 1.13).
 
 - grid: the bounding box of the finite (optionally transformed) points, grown to a power-of-two cube
   centred on it; key = trunc((p - min) / resolution); leaves in depth-first (Morton, x major) order,
-  found by a stable radix sort of the points by code; voxel xyz / rgb = mean of its points (summed in
-  input order);
+  found by a stable radix sort by code of the points, or of the runs of consecutive points in one voxel
+  where runs are long; voxel xyz / rgb = mean of its points (summed in input order);
 - adjacency: the 27 keys around a voxel, itself included (self first, then per forward offset the voxel
   behind and the one ahead), looked up in a dense table over each occupied (x, y) column's kz range, or
   in a hash table of the keys where that table would be large (a sparse grid);
@@ -183,7 +183,61 @@ def _point_morton(g, valid, origin, res):
     return codes[:m], sel[:m], kmax
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _point_runs(g, valid, origin, res):
+    """Runs of consecutive valid points in one voxel: each run's depth-first (Morton) key code and start
+    in ``sel`` (the valid points' indices, in input order; one more start ends the last run), and the
+    largest key component."""
+    n = g.shape[0]
+    o0, o1, o2 = origin[0], origin[1], origin[2]
+    codes = np.empty(n, np.int64)
+    start = np.empty(n + 1, np.int32)
+    sel = np.empty(n, np.int32)
+    m = 0
+    nr = 0
+    last = np.int64(-1)
+    kmax = 0
+    for i in range(n):
+        if valid[i]:
+            kx = np.int64((g[i, 0] - o0) / res)
+            ky = np.int64((g[i, 1] - o1) / res)
+            kz = np.int64((g[i, 2] - o2) / res)
+            c = _morton(kx, ky, kz)
+            if c != last:
+                codes[nr] = c
+                start[nr] = m
+                nr += 1
+                last = c
+                kmax = max(kmax, kx, ky, kz)
+            sel[m] = i
+            m += 1
+    start[nr] = m
+    return codes[:nr], start[:nr + 1], sel[:m], kmax
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _runs_per_point(g, valid, origin, res, chunks, chunk):
+    """Runs per valid point (see ``_point_runs``) in ``chunks`` stretches of ``chunk`` points spread over
+    the cloud: a cheap estimate."""
+    n = g.shape[0]
+    o0, o1, o2 = origin[0], origin[1], origin[2]
+    m = 0
+    nr = 0
+    for s in range(chunks):
+        last = np.int64(-1)
+        a = (n - chunk) * s // max(chunks - 1, 1) if n > chunk else 0
+        for i in range(a, min(a + chunk, n)):
+            if valid[i]:
+                c = _morton(np.int64((g[i, 0] - o0) / res), np.int64((g[i, 1] - o1) / res),
+                            np.int64((g[i, 2] - o2) / res))
+                nr += c != last
+                last = c
+                m += 1
+    return nr / max(m, 1)
+
+
 _AHEAD_PTS = 8  # points ahead whose data are prefetched in the gathers
+_RUNS_PER_POINT = 0.7  # above this many runs per point, voxelize sorts the points rather than the runs
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -233,6 +287,56 @@ def _sorted_voxels(codes, order, g, origin, res, pts, cols, n):
         counts[r] = k
         xyz[r, 0], xyz[r, 1], xyz[r, 2] = s0 / k, s1 / k, s2 / k
         rgb[r, 0], rgb[r, 1], rgb[r, 2] = s3 / k, s4 / k, s5 / k
+    return keys, xyz, rgb, counts, point_voxel
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _run_voxels(codes, runs, start, sel, g, origin, res, pts, cols, n):
+    """Voxels from the point runs sorted by code (``runs``: the runs in that order): keys, means, counts
+    and each point's voxel rank (-1 for invalid points). The sums run over the points in input order, as
+    in PCL's voxel filter, so the means do not depend on the sort."""
+    m = codes.shape[0]
+    nv = 0
+    last = np.int64(-1)
+    for t in range(m):
+        c = codes[t]
+        nv += c != last
+        last = c
+    keys = np.empty((nv, 3), np.int64)
+    run_rank = np.empty(m, np.int32)
+    o0, o1, o2 = origin[0], origin[1], origin[2]
+    r = -1
+    last = np.int64(-1)
+    for t in range(m):
+        if codes[t] != last:
+            last = codes[t]
+            r += 1
+            i = sel[start[runs[t]]]
+            keys[r, 0] = np.int64((g[i, 0] - o0) / res)
+            keys[r, 1] = np.int64((g[i, 1] - o1) / res)
+            keys[r, 2] = np.int64((g[i, 2] - o2) / res)
+        run_rank[runs[t]] = r
+    sums = np.zeros((nv, 6))
+    counts = np.zeros(nv, np.int64)
+    point_voxel = np.full(n, -1, np.int64)
+    for run in range(m):
+        v = run_rank[run]
+        for q in range(start[run], start[run + 1]):
+            i = sel[q]
+            sums[v, 0] += pts[i, 0]
+            sums[v, 1] += pts[i, 1]
+            sums[v, 2] += pts[i, 2]
+            sums[v, 3] += cols[i, 0]
+            sums[v, 4] += cols[i, 1]
+            sums[v, 5] += cols[i, 2]
+            point_voxel[i] = v
+        counts[v] += start[run + 1] - start[run]
+    xyz = np.empty((nv, 3))
+    rgb = np.empty((nv, 3))
+    for v in range(nv):
+        k = counts[v]
+        xyz[v, 0], xyz[v, 1], xyz[v, 2] = sums[v, 0] / k, sums[v, 1] / k, sums[v, 2] / k
+        rgb[v, 0], rgb[v, 1], rgb[v, 2] = sums[v, 3] / k, sums[v, 4] / k, sums[v, 5] / k
     return keys, xyz, rgb, counts, point_voxel
 
 
@@ -358,13 +462,16 @@ def voxelize(
     dims = np.floor((hi - origin) / res).astype(np.int64) + 1
     if dims.max() >= (1 << 21) or np.prod(dims.astype(float) + 2) >= 2.0**62:
         raise ValueError(f"voxel_resolution={resolution} gives too many voxels along an axis: {dims}")
-    codes, sel, kmax = _point_morton(g, valid, origin, res)
-    depth = 1
-    while (1 << depth) <= kmax:
-        depth += 1
-    codes, order = _radix_sort_pairs(codes, sel, 3 * depth)
-    keys, xyz, rgb, cnt, point_voxel = _sorted_voxels(
-        codes, order, g, origin, res, p32, np.ascontiguousarray(colors255, dtype=np.float32), n)
+    c32 = np.ascontiguousarray(colors255, dtype=np.float32)
+    if _runs_per_point(g, valid, origin, res, 16, 512) > _RUNS_PER_POINT:
+        # short runs (noisy depth): sort the points, gather the sums
+        codes, sel, kmax = _point_morton(g, valid, origin, res)
+        codes, order = _radix_sort_pairs(codes, sel, 3 * max(int(kmax).bit_length(), 1))
+        keys, xyz, rgb, cnt, point_voxel = _sorted_voxels(codes, order, g, origin, res, p32, c32, n)
+    else:  # long runs: sort the runs, scatter the sums (the same sums: both add in input order)
+        codes, start, sel, kmax = _point_runs(g, valid, origin, res)
+        codes, runs = _radix_sort_pairs(codes, np.arange(len(codes), dtype=np.int32), 3 * max(int(kmax).bit_length(), 1))
+        keys, xyz, rgb, cnt, point_voxel = _run_voxels(codes, runs, start, sel, g, origin, res, p32, c32, n)
     nx, ny, nz = int(dims[0]) + 2, int(dims[1]) + 2, int(dims[2]) + 2
     max_size = 16 * len(keys) + (1 << 16)  # else probe a hash table: slower, but memory stays O(n)
     if nx * ny <= max_size:
