@@ -72,9 +72,9 @@ def test_normals_match_pca_of_index_lists() -> None:
 
 
 @pytest.mark.parametrize("name", ["compact", "wide", "planes", "image-ordered"])
-def test_point_sort_and_run_sort_agree(name: str, monkeypatch) -> None:
-    """voxelize sorts the points (short runs of points in one voxel) or the runs (long runs): the same
-    grid, bit for bit, either way; the means are summed in input order."""
+def test_point_sort_and_hash_agree(name: str, monkeypatch) -> None:
+    """voxelize sorts the points (short runs of points in one voxel) or hashes the runs (long runs): the
+    same grid, bit for bit, either way; the means are summed in input order."""
     import perception.segmentation.voxel_grid as vg
 
     rng = np.random.default_rng(5)
@@ -87,7 +87,7 @@ def test_point_sort_and_run_sort_agree(name: str, monkeypatch) -> None:
         pts = _clouds()[name]
     cols = rng.integers(0, 256, size=(len(pts), 3)).astype(np.uint8)
     grids = []
-    for ratio in (-1.0, 2.0):  # always the points / always the runs
+    for ratio in (-1.0, 2.0):  # always the point sort / always the hash
         monkeypatch.setattr(vg, "_RUNS_PER_POINT", ratio)
         grids.append(voxelize(pts, cols, 0.01))
     for f in ("xyz", "rgb", "keys", "point_voxel", "counts", "nbr_ptr", "nbr_idx"):

@@ -3,8 +3,9 @@ voxel normals of ``SupervoxelClustering::computeVoxelData`` (PCL 1.13).
 
 - grid: the bounding box of the finite (optionally transformed) points, grown to a power-of-two cube
   centred on it; key = trunc((p - min) / resolution); leaves in depth-first (Morton, x major) order,
-  found by a stable radix sort by code of the points, or of the runs of consecutive points in one voxel
-  where runs are long; voxel xyz / rgb = mean of its points (summed in input order);
+  found by a stable radix sort of the points by code (noisy depth: short runs of consecutive points in
+  one voxel), or else by hashing each run's voxel and sorting the voxels; voxel xyz / rgb = mean of its
+  points (summed in input order either way);
 - adjacency: the 27 keys around a voxel, itself included (self first, then per forward offset the voxel
   behind and the one ahead), looked up in a dense table over each occupied (x, y) column's kz range, or
   in a hash table of the keys where that table would be large (a sparse grid);
@@ -130,6 +131,120 @@ def _hash_slot(table_keys: np.ndarray, code: np.int64) -> np.int64:
 
 
 @nb.njit(cache=True, error_model="numpy")
+def _point_codes(g, valid, origin, res, dims):
+    """Linear code of each point's voxel key (-1 for invalid points)."""
+    n = g.shape[0]
+    ny, nz = dims[1] + 2, dims[2] + 2
+    o0, o1, o2 = origin[0], origin[1], origin[2]
+    out = np.empty(n, np.int64)
+    for i in range(n):
+        if valid[i]:
+            kx = np.int64((g[i, 0] - o0) / res)
+            ky = np.int64((g[i, 1] - o1) / res)
+            kz = np.int64((g[i, 2] - o2) / res)
+            out[i] = ((kx + 1) * ny + (ky + 1)) * nz + (kz + 1)
+        else:
+            out[i] = -1
+    return out
+
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _hash_voxels(pc, size):
+    """Voxel id (first-seen order) of each point code via an open-addressing table of ``size`` slots
+    (a power of two; returned: code -> id); ok is False when the table would pass half full (the caller
+    retries bigger).
+    Kept apart from ``_point_codes``: the fused loop compiles to slower code."""
+    n = pc.shape[0]
+    table_keys = np.full(size, -1, np.int64)
+    table_vals = np.empty(size, np.int32)
+    first = np.full(n, -1, np.int64)
+    nv = 0
+    last_code = np.int64(-1)
+    last_id = -1
+    for i in range(n):
+        c = pc[i]
+        if c < 0:
+            continue
+        if c != last_code:
+            h = _hash_slot(table_keys, c)
+            if table_keys[h] == -1:
+                if 2 * (nv + 1) > size:
+                    return first, np.zeros(0, np.int64), table_keys, table_vals, False
+                table_keys[h] = c
+                table_vals[h] = nv
+                last_id = nv
+                nv += 1
+            else:
+                last_id = table_vals[h]
+            last_code = c
+        first[i] = last_id
+    codes = np.empty(nv, np.int64)
+    for u in range(size):
+        if table_keys[u] != -1:
+            codes[table_vals[u]] = table_keys[u]
+    return first, codes, table_keys, table_vals, True
+
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _grid_order(codes, ny, nz):
+    """Depth-first (Morton) order of the voxels: rank of each voxel id and the keys in rank order."""
+    nv = codes.shape[0]
+    kid = np.empty((nv, 3), np.int32)
+    mort = np.empty(nv, np.int64)
+    kmax = 0
+    for v in range(nv):
+        c = codes[v]
+        kx, ky, kz = c // (nz * ny) - 1, (c // nz) % ny - 1, c % nz - 1
+        kid[v, 0], kid[v, 1], kid[v, 2] = kx, ky, kz
+        mort[v] = _morton(kx, ky, kz)
+        kmax = max(kmax, kx, ky, kz)
+    depth = 1
+    while (1 << depth) <= kmax:
+        depth += 1
+    order = _radix_sort_pairs(mort, np.arange(nv).astype(np.int32), 3 * depth)[1]
+    rank = np.empty(nv, np.int64)
+    keys = np.empty((nv, 3), np.int64)
+    for r in range(nv):
+        v = order[r]
+        rank[v] = r
+        keys[r, 0], keys[r, 1], keys[r, 2] = kid[v, 0], kid[v, 1], kid[v, 2]
+    return rank, keys
+
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _grid_means(first, rank_id, pts, cols):
+    """Voxel means of the points (summed in point order, per first-seen voxel id for locality) and counts
+    in rank order; ``first`` (voxel id per point) is overwritten with the voxel rank and returned."""
+    nv = rank_id.shape[0]
+    n = first.shape[0]
+    sums = np.zeros((nv, 6))
+    cnt = np.zeros(nv, np.int64)
+    for i in range(n):
+        v = first[i]
+        if v >= 0:
+            cnt[v] += 1
+            for d in range(3):
+                sums[v, d] += pts[i, d]
+                sums[v, 3 + d] += cols[i, d]
+    xyz = np.empty((nv, 3))
+    rgb = np.empty((nv, 3))
+    counts = np.empty(nv, np.int64)
+    for v in range(nv):
+        r = rank_id[v]
+        counts[r] = cnt[v]
+        for d in range(3):
+            xyz[r, d] = sums[v, d] / cnt[v]
+            rgb[r, d] = sums[v, 3 + d] / cnt[v]
+    for i in range(n):
+        if first[i] >= 0:
+            first[i] = rank_id[first[i]]
+    return first, xyz, rgb, counts
+
+
+@nb.njit(cache=True, error_model="numpy")
 def _radix_sort_pairs(keys: np.ndarray, vals: np.ndarray, nbits: int):
     """Keys below 2**nbits (non-negative int64) sorted by stable LSD radix passes, with their values."""
     n = keys.shape[0]
@@ -184,41 +299,9 @@ def _point_morton(g, valid, origin, res):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _point_runs(g, valid, origin, res):
-    """Runs of consecutive valid points in one voxel: each run's depth-first (Morton) key code and start
-    in ``sel`` (the valid points' indices, in input order; one more start ends the last run), and the
-    largest key component."""
-    n = g.shape[0]
-    o0, o1, o2 = origin[0], origin[1], origin[2]
-    codes = np.empty(n, np.int64)
-    start = np.empty(n + 1, np.int32)
-    sel = np.empty(n, np.int32)
-    m = 0
-    nr = 0
-    last = np.int64(-1)
-    kmax = 0
-    for i in range(n):
-        if valid[i]:
-            kx = np.int64((g[i, 0] - o0) / res)
-            ky = np.int64((g[i, 1] - o1) / res)
-            kz = np.int64((g[i, 2] - o2) / res)
-            c = _morton(kx, ky, kz)
-            if c != last:
-                codes[nr] = c
-                start[nr] = m
-                nr += 1
-                last = c
-                kmax = max(kmax, kx, ky, kz)
-            sel[m] = i
-            m += 1
-    start[nr] = m
-    return codes[:nr], start[:nr + 1], sel[:m], kmax
-
-
-@nb.njit(cache=True, error_model="numpy")
 def _runs_per_point(g, valid, origin, res, chunks, chunk):
-    """Runs per valid point (see ``_point_runs``) in ``chunks`` stretches of ``chunk`` points spread over
-    the cloud: a cheap estimate."""
+    """Runs of consecutive valid points in one voxel, per valid point, in ``chunks`` stretches of ``chunk``
+    points spread over the cloud: a cheap estimate."""
     n = g.shape[0]
     o0, o1, o2 = origin[0], origin[1], origin[2]
     m = 0
@@ -237,7 +320,7 @@ def _runs_per_point(g, valid, origin, res, chunks, chunk):
 
 
 _AHEAD_PTS = 8  # points ahead whose data are prefetched in the gathers
-_RUNS_PER_POINT = 0.7  # above this many runs per point, voxelize sorts the points rather than the runs
+_RUNS_PER_POINT = 0.8  # above this many runs per point voxelize sorts the points, else it hashes the runs
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -287,56 +370,6 @@ def _sorted_voxels(codes, order, g, origin, res, pts, cols, n):
         counts[r] = k
         xyz[r, 0], xyz[r, 1], xyz[r, 2] = s0 / k, s1 / k, s2 / k
         rgb[r, 0], rgb[r, 1], rgb[r, 2] = s3 / k, s4 / k, s5 / k
-    return keys, xyz, rgb, counts, point_voxel
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _run_voxels(codes, runs, start, sel, g, origin, res, pts, cols, n):
-    """Voxels from the point runs sorted by code (``runs``: the runs in that order): keys, means, counts
-    and each point's voxel rank (-1 for invalid points). The sums run over the points in input order, as
-    in PCL's voxel filter, so the means do not depend on the sort."""
-    m = codes.shape[0]
-    nv = 0
-    last = np.int64(-1)
-    for t in range(m):
-        c = codes[t]
-        nv += c != last
-        last = c
-    keys = np.empty((nv, 3), np.int64)
-    run_rank = np.empty(m, np.int32)
-    o0, o1, o2 = origin[0], origin[1], origin[2]
-    r = -1
-    last = np.int64(-1)
-    for t in range(m):
-        if codes[t] != last:
-            last = codes[t]
-            r += 1
-            i = sel[start[runs[t]]]
-            keys[r, 0] = np.int64((g[i, 0] - o0) / res)
-            keys[r, 1] = np.int64((g[i, 1] - o1) / res)
-            keys[r, 2] = np.int64((g[i, 2] - o2) / res)
-        run_rank[runs[t]] = r
-    sums = np.zeros((nv, 6))
-    counts = np.zeros(nv, np.int64)
-    point_voxel = np.full(n, -1, np.int64)
-    for run in range(m):
-        v = run_rank[run]
-        for q in range(start[run], start[run + 1]):
-            i = sel[q]
-            sums[v, 0] += pts[i, 0]
-            sums[v, 1] += pts[i, 1]
-            sums[v, 2] += pts[i, 2]
-            sums[v, 3] += cols[i, 0]
-            sums[v, 4] += cols[i, 1]
-            sums[v, 5] += cols[i, 2]
-            point_voxel[i] = v
-        counts[v] += start[run + 1] - start[run]
-    xyz = np.empty((nv, 3))
-    rgb = np.empty((nv, 3))
-    for v in range(nv):
-        k = counts[v]
-        xyz[v, 0], xyz[v, 1], xyz[v, 2] = sums[v, 0] / k, sums[v, 1] / k, sums[v, 2] / k
-        rgb[v, 0], rgb[v, 1], rgb[v, 2] = sums[v, 3] / k, sums[v, 4] / k, sums[v, 5] / k
     return keys, xyz, rgb, counts, point_voxel
 
 
@@ -463,16 +496,23 @@ def voxelize(
     if dims.max() >= (1 << 21) or np.prod(dims.astype(float) + 2) >= 2.0**62:
         raise ValueError(f"voxel_resolution={resolution} gives too many voxels along an axis: {dims}")
     c32 = np.ascontiguousarray(colors255, dtype=np.float32)
+    nx, ny, nz = int(dims[0]) + 2, int(dims[1]) + 2, int(dims[2]) + 2
     if _runs_per_point(g, valid, origin, res, 16, 512) > _RUNS_PER_POINT:
-        # short runs (noisy depth): sort the points, gather the sums
+        # short runs of points in one voxel (noisy depth, many voxels): sort the points, gather the sums
         codes, sel, kmax = _point_morton(g, valid, origin, res)
         codes, order = _radix_sort_pairs(codes, sel, 3 * max(int(kmax).bit_length(), 1))
         keys, xyz, rgb, cnt, point_voxel = _sorted_voxels(codes, order, g, origin, res, p32, c32, n)
-    else:  # long runs: sort the runs, scatter the sums (the same sums: both add in input order)
-        codes, start, sel, kmax = _point_runs(g, valid, origin, res)
-        codes, runs = _radix_sort_pairs(codes, np.arange(len(codes), dtype=np.int32), 3 * max(int(kmax).bit_length(), 1))
-        keys, xyz, rgb, cnt, point_voxel = _run_voxels(codes, runs, start, sel, g, origin, res, p32, c32, n)
-    nx, ny, nz = int(dims[0]) + 2, int(dims[1]) + 2, int(dims[2]) + 2
+    else:  # long runs: hash each run's voxel, order the voxels, scatter the sums (the same sums)
+        size = 1024
+        while size < n:  # at most half full for up to n / 2 voxels
+            size *= 2
+        pc = _point_codes(g, valid, origin, res, dims)
+        first, codes, _, _, ok = _hash_voxels(pc, size)
+        while not ok:
+            size *= 4
+            first, codes, _, _, ok = _hash_voxels(pc, size)
+        rank, keys = _grid_order(codes, ny, nz)
+        point_voxel, xyz, rgb, cnt = _grid_means(first, rank, p32, c32)
     max_size = 16 * len(keys) + (1 << 16)  # else probe a hash table: slower, but memory stays O(n)
     if nx * ny <= max_size:
         colmap, cols, tab = _column_table(keys, nx, ny, max_size)
