@@ -157,7 +157,6 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
     mh = mask[h >> 6]
     bit = np.uint64(1) << np.uint64(h & 63)
     nbit = ~bit
-    zero = np.uint64(0)
     # the batch: pending targets, then the list's due ones; the others are kept as they are
     nd = 0
     e = phead[h]
@@ -339,7 +338,6 @@ def _target_pairs(alive, zombie, owner, tv, seg0, segn, pv, pn, phead, ptr, idx)
 @nb.njit(cache=True, error_model="numpy")
 def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, owner, dist, stolen, tv, tt,
             pv, pn):
-    nv = xyz.shape[0]
     nh = seeds.shape[0]
     scale = fixed_point_scales(xyz, rgb, nrm)
     owner[:] = -1
@@ -542,7 +540,8 @@ def _arena(specs):
         total += n * np.dtype(dtype).itemsize
     buf = np.empty(total + 64, np.uint8)
     base = -buf.ctypes.data % 64
-    return [buf[base + o:base + o + n * np.dtype(dt).itemsize].view(dt) for (n, dt), o in zip(specs, offsets)]
+    return [buf[base + o:base + o + n * np.dtype(dt).itemsize].view(dt)
+            for (n, dt), o in zip(specs, offsets, strict=True)]
 
 
 def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, prune=True,

@@ -13,7 +13,7 @@ __all__ = ["prefetch", "prefetch2"]
 def _codegen(context, builder, signature, args):
     aryty = signature.args[0]
     ary = context.make_array(aryty)(context, builder, args[0])
-    inds = [context.cast(builder, a, t, types.intp) for a, t in zip(args[1:], signature.args[1:])]
+    inds = [context.cast(builder, a, t, types.intp) for a, t in zip(args[1:], signature.args[1:], strict=True)]
     inds += [ir.Constant(ir.IntType(64), 0)] * (aryty.ndim - len(inds))
     ptr = builder.bitcast(cgutils.get_item_pointer(context, builder, aryty, ary, inds, wraparound=False),
                           ir.IntType(8).as_pointer())
