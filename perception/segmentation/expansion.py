@@ -562,10 +562,11 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
         return _reference(*a)
     nv, nh = len(a[1]), len(a[0])
     cap = max(1024, 4 * nv)
-    # work arrays in one numpy buffer (numpy asks for huge pages: far fewer page faults than numba's
-    # allocations); mask: bit h of row h // 64 = owned by h or in h's list; tv, tt: the target lists' pool
-    # (voxel, bound); pv, pn: the pending lists' pool (voxel, next). Voxel indices are unsigned in the
-    # lists (numba then needs no negative-index wrap).
+    # work arrays in one numpy buffer: freed whole, its pages come back for the next frame (numba's separate
+    # allocations cost ~2 500 fresh-page faults per noisy frame, ~5 us each here); mask: bit h of row
+    # h // 64 = owned by h or in h's list; tv, tt: the target lists' pool (voxel, bound); pv, pn: the
+    # pending lists' pool (voxel, next). Voxel indices are unsigned in the lists (numba then needs no
+    # negative-index wrap).
     work = _arena([((nh + 63) // 64 * nv, np.uint64), (nv, np.int32), (nv, np.float64), (nv, np.int32),
                    (cap, np.uint32), (cap, np.float64), (max(1024, nv, 28 * nh), np.uint32),
                    (max(1024, nv, 28 * nh), np.int32)])
