@@ -442,7 +442,7 @@ _NBR_ORDER = np.array([9 * (s * dx + 1) + 3 * (s * dy + 1) + s * dz + 1 for dx, 
 @nb.njit(cache=True, error_model="numpy")
 def _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals):
     """Neighbour CSR in rank order (see ``_NBR_ORDER``) from the column table, or where that is empty
-    from probes of the code -> voxel id hash table."""
+    from probes of the key code -> rank hash table (``_rank_hash``)."""
     nv = keys.shape[0]
     dense = tab.shape[0] > 0
     ptr = np.empty(nv + 1, np.int64)
