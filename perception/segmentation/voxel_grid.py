@@ -246,7 +246,8 @@ def _grid_means(first, rank_id, pts, cols):
 
 @nb.njit(cache=True, error_model="numpy")
 def _radix_sort_pairs(keys: np.ndarray, vals: np.ndarray, nbits: int):
-    """Keys below 2**nbits (non-negative int64) sorted by stable LSD radix passes, with their values."""
+    """Keys below 2**nbits (non-negative int64) sorted by stable LSD radix passes, with their values
+    (non-negative int32); keys of up to 32 bits travel packed with their value in one word."""
     n = keys.shape[0]
     npass = max(1, (nbits + 10) // 11)
     width = (nbits + npass - 1) // npass
@@ -256,24 +257,53 @@ def _radix_sort_pairs(keys: np.ndarray, vals: np.ndarray, nbits: int):
         v = keys[i]
         for p in range(npass):
             hist[p, ((v >> (p * width)) & (nb_ - 1)) + 1] += 1
-    key = keys.copy()
-    val = vals.copy()
-    key2 = np.empty_like(key)
-    val2 = np.empty_like(val)
     for p in range(npass):
-        h = hist[p]
         for d in range(nb_):
-            h[d + 1] += h[d]
-        shift = p * width
-        for i in range(n):
-            d = (key[i] >> shift) & (nb_ - 1)
+            hist[p, d + 1] += hist[p, d]
+    if nbits <= 32:
+        a = np.empty(n, np.int64)
+        b = np.empty(n, np.int64)
+        h = hist[0]
+        for i in range(n):  # first pass straight from the inputs
+            w = (keys[i] << 32) | np.int64(vals[i])
+            d = keys[i] & (nb_ - 1)
             o = h[d]
             h[d] = o + 1
-            key2[o] = key[i]
-            val2[o] = val[i]
+            a[o] = w
+        for p in range(1, npass):
+            h = hist[p]
+            shift = 32 + p * width
+            for i in range(n):
+                w = a[i]
+                d = (w >> shift) & (nb_ - 1)
+                o = h[d]
+                h[d] = o + 1
+                b[o] = w
+            a, b = b, a
+        key = np.empty(n, np.int64)
+        val = np.empty(n, vals.dtype)
+        for i in range(n):
+            key[i] = a[i] >> 32
+            val[i] = a[i] & 0xFFFFFFFF
+        return key, val
+    key = np.empty_like(keys)
+    val = np.empty_like(vals)
+    key2 = np.empty_like(keys)
+    val2 = np.empty_like(vals)
+    src_k, src_v = keys, vals
+    for p in range(npass):
+        h = hist[p]
+        shift = p * width
+        for i in range(n):
+            d = (src_k[i] >> shift) & (nb_ - 1)
+            o = h[d]
+            h[d] = o + 1
+            key[o] = src_k[i]
+            val[o] = src_v[i]
+        src_k, src_v = key, val
         key, key2 = key2, key
         val, val2 = val2, val
-    return key, val
+    return src_k, src_v
 
 
 @nb.njit(cache=True, error_model="numpy")
