@@ -568,61 +568,6 @@ def voxelize(
 # normals (PCL computePointNormal + eigen33 + flipNormalTowardsViewpoint)
 
 
-def voxelize(
-    points: np.ndarray, colors255: np.ndarray, resolution: float, single_camera_transform: bool = False
-) -> VoxelGrid:
-    """Voxelise like PCL's adjacency octree; with the transform the grid lives in (x/z, y/z, log z)."""
-    p32 = np.ascontiguousarray(points, dtype=np.float32)
-    res = float(np.float32(resolution))
-    n = p32.shape[0]
-    if single_camera_transform:
-        g, valid, lo, hi = _grid_coords(p32, True)
-    else:
-        g = p32
-        valid, lo, hi = _bbox(p32)
-    if not valid.any():
-        e3 = np.zeros((0, 3))
-        return VoxelGrid(e3, e3.copy(), np.zeros((0, 3), np.int64), np.full(n, -1, np.int64),
-                         np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32))
-    origin = _octree_min(lo, hi, res)
-    dims = np.floor((hi - origin) / res).astype(np.int64) + 1
-    if dims.max() >= (1 << 21) or np.prod(dims.astype(float) + 2) >= 2.0**62:
-        raise ValueError(f"voxel_resolution={resolution} gives too many voxels along an axis: {dims}")
-    c32 = np.ascontiguousarray(colors255, dtype=np.float32)
-    nx, ny, nz = int(dims[0]) + 2, int(dims[1]) + 2, int(dims[2]) + 2
-    if _runs_per_point(g, valid, origin, res, 16, 512) > _RUNS_PER_POINT:
-        # short runs of points in one voxel (noisy depth, many voxels): sort the points, gather the sums
-        codes, sel, kmax = _point_morton(g, valid, origin, res)
-        codes, order = _radix_sort_pairs(codes, sel, 3 * max(int(kmax).bit_length(), 1))
-        keys, xyz, rgb, cnt, point_voxel = _sorted_voxels(codes, order, g, origin, res, p32, c32, n)
-    else:  # long runs: hash each run's voxel, order the voxels, scatter the sums (the same sums)
-        size = 1024
-        while size < n:  # at most half full for up to n / 2 voxels
-            size *= 2
-        pc = _point_codes(g, valid, origin, res, dims)
-        first, codes, _, _, ok = _hash_voxels(pc, size)
-        while not ok:
-            size *= 4
-            first, codes, _, _, ok = _hash_voxels(pc, size)
-        rank, keys = _grid_order(codes, ny, nz)
-        point_voxel, xyz, rgb, cnt = _grid_means(first, rank, p32, c32)
-    max_size = 16 * len(keys) + (1 << 16)  # else probe a hash table: slower, but memory stays O(n)
-    if nx * ny <= max_size:
-        colmap, cols, tab = _column_table(keys, nx, ny, max_size)
-    else:
-        colmap, cols, tab = np.zeros(0, np.int32), np.zeros((0, 3), np.int64), np.zeros(0, np.int32)
-    if tab.shape[0] > 0:
-        hash_keys, hash_vals = np.zeros(0, np.int64), np.zeros(0, np.int32)
-    else:
-        hash_keys, hash_vals = _rank_hash(keys, ny, nz)
-    ptr, idx = _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals)
-    return VoxelGrid(xyz, rgb, keys, point_voxel, cnt, ptr, idx)
-
-
-# --------------------------------------------------------------------------------------------------
-# normals (PCL computePointNormal + eigen33 + flipNormalTowardsViewpoint)
-
-
 @nb.njit(cache=True, inline="always")
 def _eigen33_cubic(a00, a01, a02, a11, a12, a22):
     """eigen33, part 1: the scaled matrix and the terms of its characteristic cubic's roots."""
