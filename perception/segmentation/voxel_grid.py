@@ -151,8 +151,8 @@ def _point_codes(g, valid, origin, res, dims):
 
 @nb.njit(cache=True, error_model="numpy")
 def _hash_voxels(pc, size):
-    """Voxel id (first-seen order) of each point code via an open-addressing table of ``size`` slots
-    (a power of two; returned: code -> id); ok is False when the table would pass half full (the caller
+    """Voxel id (first-seen order) of each point code, and each voxel's code, via an open-addressing table
+    of ``size`` slots (a power of two); ok is False when the table would pass half full (the caller
     retries bigger).
     Kept apart from ``_point_codes``: the fused loop compiles to slower code."""
     n = pc.shape[0]
@@ -170,7 +170,7 @@ def _hash_voxels(pc, size):
             h = _hash_slot(table_keys, c)
             if table_keys[h] == -1:
                 if 2 * (nv + 1) > size:
-                    return first, np.zeros(0, np.int64), table_keys, table_vals, False
+                    return first, np.zeros(0, np.int64), False
                 table_keys[h] = c
                 table_vals[h] = nv
                 last_id = nv
@@ -183,7 +183,7 @@ def _hash_voxels(pc, size):
     for u in range(size):
         if table_keys[u] != -1:
             codes[table_vals[u]] = table_keys[u]
-    return first, codes, table_keys, table_vals, True
+    return first, codes, True
 
 
 
@@ -545,10 +545,10 @@ def voxelize(
         while size < n:  # at most half full for up to n / 2 voxels
             size *= 2
         pc = _point_codes(g, valid, origin, res, dims)
-        first, codes, _, _, ok = _hash_voxels(pc, size)
+        first, codes, ok = _hash_voxels(pc, size)
         while not ok:
             size *= 4
-            first, codes, _, _, ok = _hash_voxels(pc, size)
+            first, codes, ok = _hash_voxels(pc, size)
         rank, keys = _grid_order(codes, ny, nz)
         point_voxel, xyz, rgb, cnt = _grid_means(first, rank, p32, c32)
     max_size = 16 * len(keys) + (1 << 16)  # else probe a hash table: slower, but memory stays O(n)
