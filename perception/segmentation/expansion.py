@@ -43,6 +43,7 @@ from .prefetch import prefetch
 __all__ = ["expand_reference", "expand_supervoxels"]
 
 _BOUND_EPS = 1e-9  # margin over float64 round-off in the distances and the drift sums
+_AHEAD = 8  # batch entries ahead whose voxel data are prefetched in the distance loop
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -166,13 +167,16 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
         bv[nd] = pv[e]
         nd += 1
         e = pn[e]
-    for j in range(seg0[h], seg0[h] + segn[h]):
+    # list positions unsigned: numba then drops the negative-index wrap from every access (~10 ms a frame)
+    uu = np.uint64(used)
+    one = np.uint64(1)
+    for j in range(np.uint64(seg0[h]), np.uint64(seg0[h] + segn[h])):
         v = tv[j]
         thr = tt[j]
         if thr - dh > _BOUND_EPS:
-            tv[used] = v
-            tt[used] = thr
-            used += 1
+            tv[uu] = v
+            tt[uu] = thr
+            uu += one
         else:
             bv[nd] = v
             nd += 1
@@ -183,6 +187,13 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
     c6, c7, c8 = cent[h, 6], cent[h, 7], cent[h, 8]
     for i in range(nd):
         v = bv[i]
+        w = bv[min(i + _AHEAD, nd - 1)]
+        prefetch(xyz, w)
+        prefetch(rgb, w)
+        prefetch(nrm, w)
+        prefetch(dist, w)
+        prefetch(owner, w)
+        prefetch(ptr, w)
         dx = c0 - xyz[v, 0]
         dy = c1 - xyz[v, 1]
         dz = c2 - xyz[v, 2]
@@ -201,20 +212,21 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
     ns = 0
     for i in range(nd):
         v = bv[i]
+        prefetch(idx, ptr[bv[min(i + 4, nd - 1)] + 1] - one)  # a list's end may lie on the next line
         if bo[i] == h:
             continue
         spatial = bsp[i]
         dv = bdv[i]
         if spatial >= dv:  # the bound from the spatial term alone (the other terms are >= 0, or NaN)
-            tv[used] = v
-            tt[used] = (spatial - dv) + dh
-            used += 1
+            tv[uu] = v
+            tt[uu] = (spatial - dv) + dh
+            uu += one
             continue
         d = bd[i]
         if not d < dv:
-            tv[used] = v
-            tt[used] = ((d - dv) if d == d else -np.inf) + dh  # NaN: no bound (a NaN normal may leave)
-            used += 1
+            tv[uu] = v
+            tt[uu] = ((d - dv) if d == d else -np.inf) + dh  # NaN: no bound (a NaN normal may leave)
+            uu += one
             continue
         # next to a voxel h owned at the turn's start (2), or only to ones it stole in it (1)?
         adj = 0
@@ -230,9 +242,9 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
                 adj = 1
         if adj < 2:
             if adj == 1:  # a target from the next turn on
-                tv[used] = v
-                tt[used] = -np.inf
-                used += 1
+                tv[uu] = v
+                tt[uu] = -np.inf
+                uu += one
             else:
                 mh[v] &= nbit
             continue
@@ -260,7 +272,7 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
         changed = True
         bv[ns] = v  # the stolen ones, over spent batch entries (ns <= i)
         ns += 1
-    return used, pused, changed, ns
+    return np.int64(uu), pused, changed, ns
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -270,17 +282,23 @@ def _new_targets(h, used, ns, bv, tv, tt, mask, ptr, idx):
     mh = mask[h >> 6]
     bit = np.uint64(1) << np.uint64(h & 63)
     zero = np.uint64(0)
+    one = np.uint64(1)
+    uu = np.uint64(used)
     for i in range(ns):
         v = bv[i]
+        w = bv[min(i + 4, ns - 1)]
+        prefetch(idx, ptr[w])
+        prefetch(idx, ptr[w + 1] - one)
+        prefetch(mh, w)
         for k in range(ptr[v], ptr[v + 1]):
             m = idx[k]
             x = mh[m]
             add = (x & bit) == zero
-            tv[used] = m
-            tt[used] = -np.inf
+            tv[uu] = m
+            tt[uu] = -np.inf
             mh[m] = x | (bit * np.uint64(add))
-            used += np.int64(add)
-    return used
+            uu += np.uint64(add)
+    return np.int64(uu)
 
 
 @nb.njit(cache=True)
@@ -432,15 +450,15 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, o
         for h in range(nh):
             live += segn[h]
         if used > 3 * live + 1024:  # compact the lists in place: lists in pool order, each moves down
-            u2 = 0
+            u2 = np.uint64(0)
             for h in np.argsort(seg0):
-                a0 = seg0[h]
+                a0 = np.uint64(seg0[h])
                 seg0[h] = u2
-                for r in range(a0, a0 + segn[h]):
+                for r in range(a0, a0 + np.uint64(segn[h])):
                     tv[u2] = tv[r]
                     tt[u2] = tt[r]
-                    u2 += 1
-            used = u2
+                    u2 += np.uint64(1)
+            used = np.int64(u2)
         if pused > pv.shape[0] // 2:  # compact the pending lists
             p2v = np.empty(pv.shape[0], np.uint32)
             p2n = np.empty(pv.shape[0], np.int32)
@@ -565,13 +583,13 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
     # work arrays in one numpy buffer: freed whole, its pages come back for the next frame (numba's separate
     # allocations cost ~2 500 fresh-page faults per noisy frame, ~5 us each here); mask: bit h of row
     # h // 64 = owned by h or in h's list; tv, tt: the target lists' pool (voxel, bound); pv, pn: the
-    # pending lists' pool (voxel, next). Voxel indices are unsigned in the lists (numba then needs no
-    # negative-index wrap).
+    # pending lists' pool (voxel, next). Voxel indices and list offsets (ptr) are unsigned (numba then
+    # needs no negative-index wrap).
     work = _arena([((nh + 63) // 64 * nv, np.uint64), (nv, np.int32), (nv, np.float64), (nv, np.int32),
                    (cap, np.uint32), (cap, np.float64), (max(1024, nv, 28 * nh), np.uint32),
                    (max(1024, nv, 28 * nh), np.int32)])
     work[0] = work[0].reshape((nh + 63) // 64, nv)
-    r = _expand(*(a[:5] + (a[5].view(np.uint32),) + a[6:]), *work)
+    r = _expand(*(a[:4] + (a[4].view(np.uint64), a[5].view(np.uint32)) + a[6:]), *work)
     return (r[:7], r[7]) if with_pairs else r[:7]
 
 

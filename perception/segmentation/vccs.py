@@ -126,6 +126,10 @@ def _seed_kernel(xyz, mort, order, mn, sres, radius, min_points):
             nc += 1
     cell_ptr[nc] = nv
     cell_codes = cell_codes[:nc]
+    pc = np.empty((3, nv))  # the voxels' float32 coordinates in cell order: the scans below read them in turn
+    for r in range(nv):
+        v = np.uint32(order[r])
+        pc[0, r], pc[1, r], pc[2, r] = _f32(xyz[v, 0]), _f32(xyz[v, 1]), _f32(xyz[v, 2])
     r2 = radius * radius
     seeds = np.empty(nc, np.int64)
     ns = 0
@@ -140,10 +144,9 @@ def _seed_kernel(xyz, mort, order, mn, sres, radius, min_points):
         c2 = np.float32((k0[2] + 0.5) * sres + mn[2])
         best, best_d = -1, np.inf
         for r in range(cell_ptr[ci], cell_ptr[ci + 1]):
-            v = order[r]
-            d = (_f32(xyz[v, 0]) - c0) ** 2 + (_f32(xyz[v, 1]) - c1) ** 2 + (_f32(xyz[v, 2]) - c2) ** 2
-            if d < best_d or (d == best_d and v < best):
-                best, best_d = v, d
+            d = (pc[0, r] - c0) ** 2 + (pc[1, r] - c1) ** 2 + (pc[2, r] - c2) ** 2
+            if d < best_d or (d == best_d and order[r] < best):
+                best, best_d = order[r], d
         for dx in range(-1, 2):
             for dy in range(-1, 2):
                 for dz in range(-1, 2):
@@ -158,10 +161,9 @@ def _seed_kernel(xyz, mort, order, mn, sres, radius, min_points):
                     if j >= nc or cell_codes[j] != code:
                         continue
                     for r in range(cell_ptr[j], cell_ptr[j + 1]):
-                        v = order[r]
-                        d = (_f32(xyz[v, 0]) - c0) ** 2 + (_f32(xyz[v, 1]) - c1) ** 2 + (_f32(xyz[v, 2]) - c2) ** 2
-                        if d < best_d or (d == best_d and v < best):
-                            best, best_d = v, d
+                        d = (pc[0, r] - c0) ** 2 + (pc[1, r] - c1) ** 2 + (pc[2, r] - c2) ** 2
+                        if d < best_d or (d == best_d and order[r] < best):
+                            best, best_d = order[r], d
         # voxels within radius of the seed voxel (the ball spans the seed's cell and its neighbours)
         kp = (_seed_key(xyz, best, mn, sres, 0), _seed_key(xyz, best, mn, sres, 1),
               _seed_key(xyz, best, mn, sres, 2))
@@ -187,10 +189,8 @@ def _seed_kernel(xyz, mort, order, mn, sres, radius, min_points):
                     if j >= nc or cell_codes[j] != code:
                         continue
                     for r in range(cell_ptr[j], cell_ptr[j + 1]):
-                        v = order[r]
-                        d = (_f32(xyz[v, 0]) - b0) ** 2 + (_f32(xyz[v, 1]) - b1) ** 2 + (_f32(xyz[v, 2]) - b2) ** 2
-                        if d <= r2:
-                            cnt += 1
+                        d = (pc[0, r] - b0) ** 2 + (pc[1, r] - b1) ** 2 + (pc[2, r] - b2) ** 2
+                        cnt += d <= r2
         if cnt > min_points:
             seeds[ns] = best
             ns += 1

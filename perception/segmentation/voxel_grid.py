@@ -376,15 +376,15 @@ def _sorted_voxels(codes, order, g, origin, res, pts, cols, n):
     while t < m:
         c = codes[t]
         r += 1
-        i = order[t]
+        i = np.uint32(order[t])  # unsigned: no negative-index wrap in the loads
         keys[r, 0] = np.int64((g[i, 0] - o0) / res)
         keys[r, 1] = np.int64((g[i, 1] - o1) / res)
         keys[r, 2] = np.int64((g[i, 2] - o2) / res)
         s0 = s1 = s2 = s3 = s4 = s5 = 0.0
         k = 0
         while t < m and codes[t] == c:
-            i = order[t]
-            ia = order[min(t + _AHEAD_PTS, m - 1)]
+            i = np.uint32(order[t])
+            ia = np.uint32(order[min(t + _AHEAD_PTS, m - 1)])
             prefetch(pts, ia)
             prefetch(cols, ia)
             prefetch(point_voxel, ia)
@@ -466,7 +466,7 @@ _CSR_BLOCK = 64  # voxels whose column lookups are done together
 # + dz + 1.
 _FWD = [(0, 0, 1)] + [(dx, dy, dz) for dx, dy in ((0, 1), (1, -1), (1, 0), (1, 1)) for dz in (-1, 0, 1)]
 _NBR_ORDER = np.array([9 * (s * dx + 1) + 3 * (s * dy + 1) + s * dz + 1 for dx, dy, dz in _FWD for s in (-1, 1)],
-                      np.int64)
+                      np.uint64)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -481,7 +481,8 @@ def _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals):
     idx = np.empty(27 * nv + 1, np.int32)
     nb27 = np.empty(27, np.int64)
     qb = np.empty((_CSR_BLOCK, 9), np.int64)
-    p = 0
+    # indices unsigned where they can be: numba then drops the negative-index wrap (8 -> 5.6 ms, noisy frame)
+    p = np.uint64(0)
     for r in range(nv):
         kx, ky, kz = keys[r, 0], keys[r, 1], keys[r, 2]
         if dense:
@@ -491,11 +492,11 @@ def _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals):
                     cell = (keys[r + s, 0] + 1) * ny + keys[r + s, 1] + 1
                     z = keys[r + s, 2]
                     for j in range(9):
-                        c = colmap[cell + (j // 3 - 1) * ny + j % 3 - 1]
+                        c = np.uint32(colmap[np.uint64(cell + (j // 3 - 1) * ny + j % 3 - 1)])
                         qb[s, j] = cols[c, 0] + min(max(z - cols[c, 1] + 2, 0), cols[c, 2])
             for j in range(9):
-                q = qb[i, j]
-                nb27[3 * j], nb27[3 * j + 1], nb27[3 * j + 2] = tab[q], tab[q + 1], tab[q + 2]
+                q = np.uint64(qb[i, j])
+                nb27[3 * j], nb27[3 * j + 1], nb27[3 * j + 2] = tab[q], tab[q + np.uint64(1)], tab[q + np.uint64(2)]
         else:
             code = ((kx + 1) * ny + ky + 1) * nz + kz + 1
             for e in range(27):
@@ -504,11 +505,11 @@ def _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals):
                 nb27[e] = hash_vals[h] if hash_keys[h] == t else -1
         ptr[r] = p
         idx[p] = r
-        p += 1
+        p += np.uint64(1)
         for e in range(26):
             v = nb27[_NBR_ORDER[e]]
             idx[p] = v
-            p += v >= 0
+            p += np.uint64(v >= 0)
     ptr[nv] = p
     return ptr, idx[:p]
 
@@ -782,5 +783,6 @@ def compute_voxel_normals(grid: VoxelGrid, viewpoint: np.ndarray | None = None) 
     # numpy (unlike numba) asks for transparent huge pages on large arrays: far fewer page faults
     nsum = np.empty((len(grid.xyz), 10))
     normals = np.empty((len(grid.xyz), 3))
-    _normals_kernel(grid.xyz, grid.nbr_ptr, grid.nbr_idx, vp, nsum, normals)
+    # the CSR viewed unsigned: no negative-index wrap in the neighbour loops
+    _normals_kernel(grid.xyz, grid.nbr_ptr.view(np.uint64), grid.nbr_idx.view(np.uint32), vp, nsum, normals)
     return normals
