@@ -170,16 +170,15 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
     # list positions unsigned: numba then drops the negative-index wrap from every access (~10 ms a frame)
     uu = np.uint64(used)
     one = np.uint64(1)
-    for j in range(np.uint64(seg0[h]), np.uint64(seg0[h] + segn[h])):
+    for j in range(np.uint64(seg0[h]), np.uint64(seg0[h] + segn[h])):  # without branches: ~15 % are due
         v = tv[j]
         thr = tt[j]
-        if thr - dh > _BOUND_EPS:
-            tv[uu] = v
-            tt[uu] = thr
-            uu += one
-        else:
-            bv[nd] = v
-            nd += 1
+        keep = thr - dh > _BOUND_EPS
+        tv[uu] = v
+        tt[uu] = thr
+        uu += np.uint64(keep)
+        bv[np.uint64(nd)] = v
+        nd += np.int64(not keep)
     # PCL voxelDataDistance of each, without branches; owner and stored distance cannot change before
     # the voxel's own test below
     c0, c1, c2 = cent[h, 0], cent[h, 1], cent[h, 2]
@@ -228,10 +227,13 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
             tt[uu] = ((d - dv) if d == d else -np.inf) + dh  # NaN: no bound (a NaN normal may leave)
             uu += one
             continue
-        # next to a voxel h owned at the turn's start (2), or only to ones it stole in it (1)?
-        adj = 0
-        for k in range(ptr[v], ptr[v + 1]):
-            m = idx[k]
+        # next to a voxel h owned at the turn's start (2), or only to ones it stole in it (1)? The list is
+        # scanned from its end (2.6 neighbours to a hit on the noisy frame against 5.4 from its start), without
+        # its first entry, v itself (not h's)
+        adj = 2 if v == zt else 0
+        k0 = np.int64(ptr[v])
+        for kk in range(np.int64(ptr[v + 1]) - 1 if adj == 0 else k0, k0, -1):
+            m = idx[np.uint64(kk)]
             if m == zt:
                 adj = 2
                 break
@@ -290,7 +292,7 @@ def _new_targets(h, used, ns, bv, tv, tt, mask, ptr, idx):
         prefetch(idx, ptr[w])
         prefetch(idx, ptr[w + 1] - one)
         prefetch(mh, w)
-        for k in range(ptr[v], ptr[v + 1]):
+        for k in range(ptr[v] + one, ptr[v + 1]):  # v itself (first) is h's now
             m = idx[k]
             x = mh[m]
             add = (x & bit) == zero
