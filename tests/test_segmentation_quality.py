@@ -12,6 +12,12 @@ the defaults of PCL's ``pcl_example_lccp_segmentation``: concavity tolerance 10 
 ``setSmoothnessCheck(true, 0.015, 0.75, 0.1)``, k-factor 0, min segment size 0; labels from
 ``getLabeledCloud`` and ``relabelCloud``.
 
+``data/seg_reference_frame.npz``: the benchmarks' noisy reference frame (``scripts/bench_perception.py``'s
+``out/bench_reference_frame.npz``: reference_experiment's first stored view, top camera, ``reset(seed=0)``, the
+env's default D435 depth noise); rgb, depth (m, float32), K, instances (-1 none) per pixel; the cloud is
+``from_rgbd(rgb, depth, K, max_depth=4.0)`` (the benchmarks' cutoff). pcl_sv_labels / pcl_lccp_labels come from
+the same PCL program with the same parameters on that cloud.
+
 The noisy variant adds D435-like axial noise to that depth (sigma = z^2 * 0.1 px / (f * 0.05 m) with f the
 stereo focal length at 87 deg over 640 px; seed 0; rounded to mm), written out here so that it does not
 change with the env's sensor model.
@@ -30,6 +36,7 @@ from perception.pointcloud import from_rgbd
 from perception.segmentation import SupervoxelSegmenter
 
 DATA = Path(__file__).parent / "data" / "seg_env_frame.npz"
+REFERENCE = Path(__file__).parent / "data" / "seg_reference_frame.npz"
 
 PCL_LCCP_WOV = 0.610930  # weighted overlap of PCL SV + LCCP on this frame (program above)
 PCL_SV_WOV = 0.134743  # PCL's supervoxels alone
@@ -39,6 +46,9 @@ OURS_PCA_WOV = 0.609048  # defaults with supervoxel_normals="pca"
 NOISY_WOV = 0.572636  # defaults on the noisy variant (PCL SV + LCCP: 0.548643 there)
 NOISY_PCA_WOV = 0.612988  # supervoxel_normals="pca" on the noisy variant
 NOISY_PCA_CONVEX_WOV = 0.640595  # booleans (0, 1, 1, 0) with "pca" on the noisy variant
+REF_PCL_LCCP_WOV = 0.538893  # PCL SV + LCCP on the reference frame
+REF_PCL_SV_WOV = 0.214069  # PCL's supervoxels alone there
+REF_OURS_WOV = 0.436018  # thesis defaults there (0.414572 with convexity)
 
 
 def _cloud(f: np.lib.npyio.NpzFile, depth_m: np.ndarray) -> dict[str, np.ndarray]:
@@ -56,6 +66,16 @@ def frame() -> dict[str, np.ndarray]:
     out["pcl_sv"] = f["pcl_sv_labels"][v, u].astype(np.int64)
     out["pcl_lccp"] = f["pcl_lccp_labels"][v, u].astype(np.int64)
     return out
+
+
+@pytest.fixture(scope="module")
+def reference_frame() -> dict[str, np.ndarray]:
+    f = np.load(REFERENCE)
+    cloud = from_rgbd(f["rgb"], f["depth"], f["K"], max_depth=4.0)
+    u, v = cloud.pixels[:, 0], cloud.pixels[:, 1]
+    return {"points": cloud.points.astype(np.float32), "colors": cloud.colors,
+            "gt": f["instances"][v, u].astype(np.int64), "pcl_sv": f["pcl_sv_labels"][v, u].astype(np.int64),
+            "pcl_lccp": f["pcl_lccp_labels"][v, u].astype(np.int64)}
 
 
 @pytest.fixture(scope="module")
@@ -109,3 +129,24 @@ def test_merging_reaches_pcl_lccp(frame) -> None:
     best = max(segmentation_metrics(frame["gt"], SupervoxelSegmenter(**kw).segment(
         frame["points"], frame["colors"])).wov for kw in ({}, {"convexity_criterion": True}))
     assert best >= PCL_LCCP_WOV
+
+
+def test_reference_frame_pcl_labels_and_supervoxels(reference_frame) -> None:
+    f = reference_frame
+    assert segmentation_metrics(f["gt"], f["pcl_lccp"]).wov == pytest.approx(REF_PCL_LCCP_WOV, abs=1e-6)
+    assert segmentation_metrics(f["gt"], f["pcl_sv"] - 1).wov == pytest.approx(REF_PCL_SV_WOV, abs=1e-6)
+    labels, info = SupervoxelSegmenter().segment(f["points"], f["colors"], return_info=True)
+    sv = info.supervoxel_labels
+    ours = np.where(sv >= 0, info.vccs.pcl_labels[np.maximum(sv, 0)], 0)
+    assert np.mean(ours == f["pcl_sv"]) >= 0.9995  # measured 0.99968
+    assert segmentation_metrics(f["gt"], labels).wov >= REF_OURS_WOV - 1e-6  # regression guard
+
+
+@pytest.mark.xfail(strict=True, reason="goal not reached: WOv 0.4360 (defaults) / 0.4146 (convexity) vs PCL SV+LCCP "
+                                       "0.5389 on the noisy reference frame (the floor: IoU 0.725 vs 0.866); strict: "
+                                       "remove this mark once it passes")
+def test_merging_reaches_pcl_lccp_on_the_reference_frame(reference_frame) -> None:
+    f = reference_frame
+    best = max(segmentation_metrics(f["gt"], SupervoxelSegmenter(**kw).segment(f["points"], f["colors"])).wov
+               for kw in ({}, {"convexity_criterion": True}))
+    assert best >= REF_PCL_LCCP_WOV
