@@ -689,23 +689,30 @@ def plane_normal(n: float, s1: np.ndarray, s2: np.ndarray, centroid: np.ndarray,
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _voxel_moments(xyz: np.ndarray, mom: np.ndarray) -> None:
-    """mom[v] = the moments (x, y, z, xx, xy, xz, yy, yz, zz) of voxel v about voxel 0, and 1 (a count)."""
+def _neighbour_moments(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, nsum: np.ndarray) -> None:
+    """nsum[:, :9] = sums of the moments (x, y, z, xx, xy, xz, yy, yz, zz) about voxel 0 over each neighbour
+    list, in list order (a neighbour's moments are recomputed from xyz: cheaper than a stored (V, 9)
+    array); nsum[:, 9] = the list's length."""
+    nv = xyz.shape[0]
     rx, ry, rz = xyz[0, 0], xyz[0, 1], xyz[0, 2]
-    for v in range(xyz.shape[0]):
-        x, y, z = xyz[v, 0] - rx, xyz[v, 1] - ry, xyz[v, 2] - rz
-        mom[v, 0], mom[v, 1], mom[v, 2], mom[v, 3], mom[v, 4] = x, y, z, x * x, x * y
-        mom[v, 5], mom[v, 6], mom[v, 7], mom[v, 8], mom[v, 9] = x * z, y * y, y * z, z * z, 1.0
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _neighbour_moments(mom: np.ndarray, ptr: np.ndarray, idx: np.ndarray, nsum: np.ndarray) -> None:
-    """nsum[v] = the sum of mom over v's neighbour list, in list order (column 9: the list's length)."""
-    zero = (0.0,) * 10
-    for v in range(mom.shape[0]):
-        s = row_sums10(mom, idx, ptr[v], ptr[v + 1], zero)
-        nsum[v, 0], nsum[v, 1], nsum[v, 2], nsum[v, 3], nsum[v, 4] = s[0], s[1], s[2], s[3], s[4]
-        nsum[v, 5], nsum[v, 6], nsum[v, 7], nsum[v, 8], nsum[v, 9] = s[5], s[6], s[7], s[8], s[9]
+    for v in range(nv):
+        a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = 0.0
+        for j in range(ptr[v], ptr[v + 1]):
+            n = idx[j]
+            x, y, z = xyz[n, 0] - rx, xyz[n, 1] - ry, xyz[n, 2] - rz
+            a1 += x
+            a2 += y
+            a3 += z
+            a4 += x * x
+            a5 += x * y
+            a6 += x * z
+            a7 += y * y
+            a8 += y * z
+            a9 += z * z
+        nsum[v, 0], nsum[v, 1], nsum[v, 2], nsum[v, 3], nsum[v, 4] = a1, a2, a3, a4, a5
+        nsum[v, 5], nsum[v, 6], nsum[v, 7], nsum[v, 8] = a6, a7, a8, a9
+        nsum[v, 9] = ptr[v + 1] - ptr[v]
+    return nsum
 
 
 _BLOCK = 64  # voxels per stage of the normals loop
@@ -713,15 +720,14 @@ _BLOCK = 64  # voxels per stage of the normals loop
 
 @nb.njit(cache=True, error_model="numpy")
 def _normals_kernel(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, viewpoint: np.ndarray,
-                    mom: np.ndarray, nsum: np.ndarray, normals: np.ndarray) -> None:
-    """Voxel normals (into ``normals``) from the second pass of neighbour sums (mom, nsum: (V, 10) scratch),
-    with eigen33 split into stages that each run over a block of voxels, so that the core overlaps voxels'
-    long dependency chains."""
+                    nsum: np.ndarray, normals: np.ndarray) -> None:
+    """Voxel normals (into ``normals``) from the second pass of neighbour sums (nsum: (V, 10) scratch; its
+    rows gathered as vectors, ``row_sums10``), with eigen33 split into stages that each run over a block of
+    voxels, so that the core overlaps voxels' long dependency chains."""
     nv = xyz.shape[0]
     if nv == 0:
         return
-    _voxel_moments(xyz, mom)
-    _neighbour_moments(mom, ptr, idx, nsum)
+    _neighbour_moments(xyz, ptr, idx, nsum)
     rx, ry, rz = xyz[0, 0], xyz[0, 1], xyz[0, 2]
     vx, vy, vz = viewpoint[0] - rx, viewpoint[1] - ry, viewpoint[2] - rz
     # per block, structure-of-arrays stages (sm: sums and count, wk: eigen33's terms, p: the voxels) so
@@ -738,11 +744,11 @@ def _normals_kernel(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, viewpoint
             # nsum[v] (v is its own neighbour); the count (>= 3, so always a normal or NaN from eigen33)
             # is exact as an integer
             v = b + i
-            p[0, i], p[1, i], p[2, i] = mom[v, 0], mom[v, 1], mom[v, 2]
+            x, y, z = xyz[v, 0] - rx, xyz[v, 1] - ry, xyz[v, 2] - rz
+            p[0, i], p[1, i], p[2, i] = x, y, z
             s = row_sums10(nsum, idx, ptr[v], ptr[v + 1], (
-                mom[v, 0] + nsum[v, 0], mom[v, 1] + nsum[v, 1], mom[v, 2] + nsum[v, 2], mom[v, 3] + nsum[v, 3],
-                mom[v, 4] + nsum[v, 4], mom[v, 5] + nsum[v, 5], mom[v, 6] + nsum[v, 6], mom[v, 7] + nsum[v, 7],
-                mom[v, 8] + nsum[v, 8], 1.0 + nsum[v, 9]))
+                x + nsum[v, 0], y + nsum[v, 1], z + nsum[v, 2], x * x + nsum[v, 3], x * y + nsum[v, 4],
+                x * z + nsum[v, 5], y * y + nsum[v, 6], y * z + nsum[v, 7], z * z + nsum[v, 8], 1.0 + nsum[v, 9]))
             for c in range(10):
                 sm[c, i] = s[c]
         for i in range(m):
@@ -763,10 +769,9 @@ def compute_voxel_normals(grid: VoxelGrid, viewpoint: np.ndarray | None = None) 
     """Voxel normals as PCL's ``computeVoxelData`` (neighbours and neighbours' neighbours)."""
     vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, np.float64)
     # numpy (unlike numba) asks for transparent huge pages on large arrays: far fewer page faults
-    mom = np.empty((len(grid.xyz), 10))
     nsum = np.empty((len(grid.xyz), 10))
     normals = np.empty((len(grid.xyz), 3))
     # the CSR viewed unsigned: no negative-index wrap in the neighbour loops
     _normals_kernel(np.ascontiguousarray(grid.xyz, np.float64), grid.nbr_ptr.view(np.uint64),
-                    grid.nbr_idx.view(np.uint32), vp, mom, nsum, normals)
+                    grid.nbr_idx.view(np.uint32), vp, nsum, normals)
     return normals
