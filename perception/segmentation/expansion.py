@@ -17,7 +17,8 @@ helper's leaf set (a "zombie"). ``expand_reference`` computes exactly that.
 - a turn tests its due targets in a batch: their distances first, in a loop without branches (so that
   the voxels' cache misses overlap), then the outcomes and steals in order, then the stolen voxels'
   neighbours as new targets. Within a turn the centroid is fixed and each voxel is tested at most once,
-  so this gives what testing one target after the other gives;
+  so this gives what testing one target after the other gives, in any order: due targets leave their
+  list in place, the last entries filling their slots;
 - a spatial term alone at or above the stored distance ends a test (the other terms are >= 0);
 - a helper whose leaves did not change since the start of the previous round is skipped;
 - the loop stops after a round without any change;
@@ -146,12 +147,14 @@ def _push(pv, pn, phead, plen, g, v, pused):
 # The turn's loops are written out by hand (``_try_mask``, ``_push``, ``_dist`` inline): numba's calls and
 # IR-inlined helpers with array arguments there cost an atomic reference count per iteration.
 @nb.njit(cache=True, error_model="numpy")
-def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, owner, dist, zombie, size,
+def _turn(h, it, turn, pused, tv, tt, seg0, segn, pv, pn, phead, plen, owner, dist, zombie, size,
           sums, nbad, scale, xyz, rgb, nrm, cent, last_change, mask, stolen, drift, ptr, idx, wc, ws, wn,
-          inv_seed, bv, bd, bsp, bdv, bo):
-    """Helper h's turn: its pending targets and its list's due ones are tested, the others kept; the list
-    is rewritten at ``used`` (the caller reserved the room; bv.. hold the batch). Returns (used, pused,
-    changed, ns): the voxels stolen are ``bv[:ns]``, for ``_new_targets``."""
+          inv_seed, bv, bd, bsp, bdv, bo, bp):
+    """Helper h's turn: its pending targets and its list's due ones are tested, the others kept. The due
+    ones leave the list in place (the last entries fill their slots; the order of a list does not change
+    the result) and failed tests are appended (the caller made the room; bv.. hold the batch, bp the due
+    positions). Returns (the list's end, pused, changed, ns): the voxels stolen are ``bv[:ns]``, for
+    ``_new_targets``."""
     changed = False
     zt = zombie[h]  # a leaf for the whole turn, even if h steals it back in it
     dh = drift[h]
@@ -168,17 +171,21 @@ def _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, own
         nd += 1
         e = pn[e]
     # list positions unsigned: numba then drops the negative-index wrap from every access (~10 ms a frame)
-    uu = np.uint64(used)
     one = np.uint64(1)
-    for j in range(np.uint64(seg0[h]), np.uint64(seg0[h] + segn[h])):  # without branches: ~15 % are due
-        v = tv[j]
-        thr = tt[j]
-        keep = thr - dh > _BOUND_EPS
-        tv[uu] = v
-        tt[uu] = thr
-        uu += np.uint64(keep)
-        bv[np.uint64(nd)] = v
-        nd += np.int64(not keep)
+    s0 = np.uint64(seg0[h])
+    s1 = s0 + np.uint64(segn[h])
+    npos = 0
+    for j in range(s0, s1):  # the due entries' positions, without branches (~15 % are due)
+        bp[np.uint64(npos)] = j
+        npos += np.int64(not tt[j] - dh > _BOUND_EPS)
+    uu = s1
+    for k in range(npos - 1, -1, -1):  # taken out, the last first: the entries after each are kept ones
+        p = bp[k]
+        bv[np.uint64(nd)] = tv[p]
+        nd += 1
+        uu -= one
+        tv[p] = tv[uu]
+        tt[p] = tt[uu]
     # PCL voxelDataDistance of each, without branches; owner and stored distance cannot change before
     # the voxel's own test below
     c0, c1, c2 = cent[h, 0], cent[h, 1], cent[h, 2]
@@ -314,6 +321,20 @@ def _grown(tv, tt, used, need):
     return a2, b2
 
 
+@nb.njit(cache=True)
+def _moved(tv, tt, used, seg0, segn, segc, h, cap):
+    """h's list moved to the pool's end with room for ``cap`` entries (the pool grown if need be)."""
+    if used + cap > tv.shape[0]:
+        tv, tt = _grown(tv, tt, used, used + cap)
+    a0 = seg0[h]
+    for r in range(segn[h]):
+        tv[used + r] = tv[a0 + r]
+        tt[used + r] = tt[a0 + r]
+    seg0[h] = used
+    segc[h] = cap
+    return tv, tt, used + cap
+
+
 @nb.njit(cache=True, error_model="numpy")
 def _target_pairs(alive, zombie, owner, tv, seg0, segn, pv, pn, phead, ptr, idx):
     """Adjacent helper pairs (a < b, each at most twice) from the final target lists: every voxel next to a
@@ -374,20 +395,23 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, o
     inv_seed = 1.0 / seed_res
     drift = np.zeros(nh)
     prev = np.empty(9)
-    # target lists: helper h's is (tv, tt)[seg0[h]:seg0[h] + segn[h]], voxel and bound; each turn writes
-    # it anew at the end of the pool, which is compacted when mostly dead
+    # target lists: helper h's is (tv, tt)[seg0[h]:seg0[h] + segn[h]], voxel and bound, in a place of segc[h]
+    # entries; a list that outgrows its place moves to the pool's end, which is compacted when mostly dead
     seg0 = np.zeros(nh, np.int64)
     segn = np.zeros(nh, np.int64)
+    segc = np.zeros(nh, np.int64)
     used = 0
     # pending targets (due at once) per helper, linked lists: voxels it lost, and those of its seeding
     phead = np.full(nh, -1, np.int64)
     plen = np.zeros(nh, np.int64)
     pused = 0
-    bv = np.empty(1024, np.uint32)  # a turn's batch: voxel, distance, spatial term, stored distance, owner
+    bv = np.empty(1024, np.uint32)  # a turn's batch: voxel, distance, spatial term, stored distance, owner;
+    # and the due entries' list positions
     bd = np.empty(1024)
     bsp = np.empty(1024)
     bdv = np.empty(1024)
     bo = np.empty(1024, np.int32)
+    bp = np.empty(1024, np.uint64)
     for h in range(nh):
         n = seeds[h]
         g = owner[n]
@@ -412,10 +436,10 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, o
             if it >= 3 and last_change[h] < it - 1:
                 continue  # same leaves and centroid as in the previous round: no steal possible
             turn += 1
-            # room: the list and pending rewritten, 1 lost voxel per steal
+            # room: the list and pending re-added, 1 lost voxel per steal
             m_in = segn[h] + plen[h]
-            if used + m_in + 1 > tv.shape[0]:
-                tv, tt = _grown(tv, tt, used, used + m_in + 1)
+            if m_in + 1 > segc[h]:
+                tv, tt, used = _moved(tv, tt, used, seg0, segn, segc, h, max(2 * segc[h], m_in + 1))
             if pused + m_in + 1 > pv.shape[0]:
                 pv = np.concatenate((pv, np.empty(pused + m_in + 1, np.uint32)))
                 pn = np.concatenate((pn, np.empty(pused + m_in + 1, np.int32)))
@@ -423,15 +447,14 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, o
                 nb_ = max(m_in, 2 * bv.shape[0])
                 bv, bo = np.empty(nb_, np.uint32), np.empty(nb_, np.int32)
                 bd, bsp, bdv = np.empty(nb_), np.empty(nb_), np.empty(nb_)
-            out0 = used
-            used, pused, ch, ns = _turn(h, it, turn, used, pused, tv, tt, seg0, segn, pv, pn, phead, plen, owner,
-                                        dist, zombie, size, sums, nbad, scale, xyz, rgb, nrm, cent, last_change,
-                                        mask, stolen, drift, ptr, idx, wc, ws, wn, inv_seed, bv, bd, bsp, bdv, bo)
-            if used + 26 * ns + 1 > tv.shape[0]:  # <= 26 new targets per steal
-                tv, tt = _grown(tv, tt, used, used + 26 * ns + 1)
-            used = _new_targets(h, used, ns, bv, tv, tt, mask, ptr, idx)
-            seg0[h] = out0
-            segn[h] = used - out0
+                bp = np.empty(nb_, np.uint64)
+            end, pused, ch, ns = _turn(h, it, turn, pused, tv, tt, seg0, segn, pv, pn, phead, plen, owner,
+                                       dist, zombie, size, sums, nbad, scale, xyz, rgb, nrm, cent, last_change,
+                                       mask, stolen, drift, ptr, idx, wc, ws, wn, inv_seed, bv, bd, bsp, bdv, bo, bp)
+            segn[h] = end - seg0[h]
+            if segn[h] + 26 * ns + 1 > segc[h]:  # <= 26 new targets per steal
+                tv, tt, used = _moved(tv, tt, used, seg0, segn, segc, h, max(2 * segc[h], segn[h] + 26 * ns + 1))
+            segn[h] = _new_targets(h, seg0[h] + segn[h], ns, bv, tv, tt, mask, ptr, idx) - seg0[h]
             if ch:
                 changed = True
         # PCL updateCentroid for the helpers whose leaves changed; empty ones are deleted
@@ -442,6 +465,7 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, o
                 alive[h] = False
                 phead[h] = -1
                 segn[h] = 0
+                segc[h] = 0
                 continue
             for a in range(9):
                 prev[a] = cent[h, a]
@@ -450,8 +474,8 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, o
         rounds = it
         live = 0
         for h in range(nh):
-            live += segn[h]
-        if used > 3 * live + 1024:  # compact the lists in place: lists in pool order, each moves down
+            live += segc[h]
+        if used > 2 * live + 1024:  # compact the pool in place: lists in pool order, each moves down
             u2 = np.uint64(0)
             for h in np.argsort(seg0):
                 a0 = np.uint64(seg0[h])
@@ -460,6 +484,7 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, o
                     tv[u2] = tv[r]
                     tt[u2] = tt[r]
                     u2 += np.uint64(1)
+                u2 += np.uint64(segc[h] - segn[h])
             used = np.int64(u2)
         if pused > pv.shape[0] // 2:  # compact the pending lists
             p2v = np.empty(pv.shape[0], np.uint32)
