@@ -576,27 +576,31 @@ def _reference(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):
     return owner, alive, zombie, cent[:, :3].copy(), cent[:, 3:6].copy(), cent[:, 6:].copy(), rounds
 
 
-def _arena(specs):
-    """Arrays of the given (length, dtype) as 64-byte aligned views of one numpy buffer."""
+def _arena(specs, workspace=None):
+    """Arrays of the given (length, dtype) as 64-byte aligned views of one numpy buffer (the workspace's
+    "expansion" buffer if one is given)."""
     offsets, total = [], 0
     for n, dtype in specs:
         total = -(-total // 64) * 64
         offsets.append(total)
         total += n * np.dtype(dtype).itemsize
-    buf = np.empty(total + 64, np.uint8)
-    base = -buf.ctypes.data % 64
-    return [buf[base + o:base + o + n * np.dtype(dt).itemsize].view(dt)
-            for (n, dt), o in zip(specs, offsets, strict=True)]
+    if workspace is not None:
+        buf = workspace.buffer("expansion", total)
+    else:
+        buf = np.empty(total + 64, np.uint8)
+        buf = buf[-buf.ctypes.data % 64:]
+    return [buf[o:o + n * np.dtype(dt).itemsize].view(dt) for (n, dt), o in zip(specs, offsets, strict=True)]
 
 
 def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, prune=True,
-                       with_pairs=False):
+                       with_pairs=False, workspace=None):
     """VCCS expansion of the seeds over the voxel graph (CSR ``ptr``/``idx``, self included).
 
     Returns (owner helper per voxel or -1, alive per helper, zombie voxel per helper or -1, centroid xyz,
     rgb, normal per helper, rounds run); ``with_pairs``: also the adjacent helper pairs, (P, 2) a < b with
     repeats, as PCL's supervoxel adjacency. ``prune=False`` runs ``expand_reference``, PCL's loop as
-    written (no pairs).
+    written (no pairs). ``workspace`` (a ``Workspace``): its buffer holds the work arrays, reused by the next
+    call (the caller holds its lock).
     """
     c = np.ascontiguousarray
     a = (c(seeds, np.int64), c(xyz, np.float64), c(rgb, np.float64), c(nrm, np.float64), c(ptr, np.int64),
@@ -614,9 +618,10 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
     # needs no negative-index wrap).
     work = _arena([((nh + 63) // 64 * nv, np.uint64), (nv, np.int32), (nv, np.float64), (nv, np.int32),
                    (cap, np.uint32), (cap, np.float64), (max(1024, nv, 28 * nh), np.uint32),
-                   (max(1024, nv, 28 * nh), np.int32)])
+                   (max(1024, nv, 28 * nh), np.int32)], workspace)
     work[0] = work[0].reshape((nh + 63) // 64, nv)
     r = _expand(*(a[:4] + (a[4].view(np.uint64), a[5].view(np.uint32)) + a[6:]), *work)
+    r = (r[0].copy(),) + r[1:]  # the owners are a view of the work buffer
     return (r[:7], r[7]) if with_pairs else r[:7]
 
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from .merging import MergeResult, RegionMerger
 from .vccs import VCCSResult, supervoxel_clustering
+from .workspace import Workspace
 
 __all__ = ["SegmentationInfo", "SupervoxelSegmenter", "prepare_inputs"]
 
@@ -126,13 +127,15 @@ class SupervoxelSegmenter:
         self.supervoxel_normals = supervoxel_normals
         self.last_timings: dict[str, float] = {}
         self.last_info: SegmentationInfo | None = None
+        self._workspace = Workspace()  # scratch kept from frame to frame
 
     def supervoxels(self, points: object, colors: object) -> VCCSResult:
         """Stage 1 only: VCCS; ``point_labels`` has one entry per input point (-1 = no supervoxel)."""
         p, c = prepare_inputs(points, colors)
-        return supervoxel_clustering(p, c, self.voxel_resolution, self.seed_resolution,
-                    self.color_importance, self.spatial_importance, self.normal_importance,
-                    self.use_single_camera_transform, self.viewpoint)
+        with self._workspace.lock:
+            return supervoxel_clustering(p, c, self.voxel_resolution, self.seed_resolution,
+                        self.color_importance, self.spatial_importance, self.normal_importance,
+                        self.use_single_camera_transform, self.viewpoint, self._workspace)
 
     def segment(self, points: object, colors: object, return_info: bool = False
                 ) -> np.ndarray | tuple[np.ndarray, SegmentationInfo]:

@@ -307,12 +307,14 @@ def supervoxel_clustering(
     normal_importance: float,
     use_single_camera_transform: bool = False,
     viewpoint: np.ndarray | None = None,
+    workspace=None,
 ) -> VCCSResult:
-    """Run VCCS on (N, 3) points with (N, 3) colours in 0..255; see the module docstring."""
+    """Run VCCS on (N, 3) points with (N, 3) colours in 0..255; see the module docstring. ``workspace`` (a
+    ``Workspace``, its lock held by the caller) lends the scratch arrays, for repeated calls."""
     t0 = time.perf_counter()
     grid = voxelize(points, colors255, voxel_resolution, use_single_camera_transform)
     t1 = time.perf_counter()
-    normals = compute_voxel_normals(grid, viewpoint)
+    normals = compute_voxel_normals(grid, viewpoint, workspace)
     t2 = time.perf_counter()
     seeds = select_seeds(grid.xyz, voxel_resolution, seed_resolution)
     t3 = time.perf_counter()
@@ -320,7 +322,7 @@ def supervoxel_clustering(
     (owner, alive, zombie, cx, cr, cn, rounds), pairs = expand_supervoxels(
         seeds, grid.xyz, grid.rgb, normals, grid.nbr_ptr, grid.nbr_idx,
         float(color_importance), float(spatial_importance), float(normal_importance),
-        float(np.float32(seed_resolution)), depth, True, with_pairs=True,
+        float(np.float32(seed_resolution)), depth, True, with_pairs=True, workspace=workspace,
     )
     t4 = time.perf_counter()
     # compact labels in PCL label order

@@ -765,11 +765,13 @@ def _normals_kernel(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, viewpoint
             normals[b + i, 0], normals[b + i, 1], normals[b + i, 2] = wk[0, i], wk[1, i], wk[2, i]
 
 
-def compute_voxel_normals(grid: VoxelGrid, viewpoint: np.ndarray | None = None) -> np.ndarray:
-    """Voxel normals as PCL's ``computeVoxelData`` (neighbours and neighbours' neighbours)."""
+def compute_voxel_normals(grid: VoxelGrid, viewpoint: np.ndarray | None = None, workspace=None) -> np.ndarray:
+    """Voxel normals as PCL's ``computeVoxelData`` (neighbours and neighbours' neighbours); ``workspace`` (a
+    ``Workspace``, its lock held by the caller) lends the scratch array."""
     vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, np.float64)
     # numpy (unlike numba) asks for transparent huge pages on large arrays: far fewer page faults
-    nsum = np.empty((len(grid.xyz), 10))
+    shape = (len(grid.xyz), 10)
+    nsum = np.empty(shape) if workspace is None else workspace.array("normals", shape, np.float64)
     normals = np.empty((len(grid.xyz), 3))
     # the CSR viewed unsigned: no negative-index wrap in the neighbour loops
     _normals_kernel(np.ascontiguousarray(grid.xyz, np.float64), grid.nbr_ptr.view(np.uint64),
