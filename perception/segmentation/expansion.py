@@ -285,14 +285,15 @@ def _turn(h, it, turn, pused, tv, tt, seg0, segn, pv, pn, phead, plen, owner, di
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _new_targets(h, used, ns, bv, tv, tt, mask, ptr, idx):
+def _new_targets(h, ns, bv, bt, mask, ptr, idx):
     """The neighbours of the voxels h stole in its turn (``bv[:ns]``) that it neither owns nor lists: its
-    targets from the next turn on, appended at ``used`` without branches (room for 26 per voxel + 1)."""
+    targets from the next turn on, written to ``bt`` without branches (room for 26 per voxel + 1); returns
+    how many."""
     mh = mask[h >> 6]
     bit = np.uint64(1) << np.uint64(h & 63)
     zero = np.uint64(0)
     one = np.uint64(1)
-    uu = np.uint64(used)
+    uu = np.uint64(0)
     for i in range(ns):
         v = bv[i]
         w = bv[min(i + 4, ns - 1)]
@@ -303,11 +304,18 @@ def _new_targets(h, used, ns, bv, tv, tt, mask, ptr, idx):
             m = idx[k]
             x = mh[m]
             add = (x & bit) == zero
-            tv[uu] = m
-            tt[uu] = -np.inf
+            bt[uu] = m
             mh[m] = x | (bit * np.uint64(add))
             uu += np.uint64(add)
     return np.int64(uu)
+
+
+@nb.njit(cache=True)
+def _append_due(tv, tt, at, bt, n):
+    """``bt[:n]`` appended to the pool at ``at`` as targets due at once."""
+    for r in range(n):
+        tv[at + r] = bt[r]
+        tt[at + r] = -np.inf
 
 
 @nb.njit(cache=True)
@@ -412,6 +420,7 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, o
     bdv = np.empty(1024)
     bo = np.empty(1024, np.int32)
     bp = np.empty(1024, np.uint64)
+    bt = np.empty(1024, np.uint32)  # a turn's new targets
     for h in range(nh):
         n = seeds[h]
         g = owner[n]
@@ -452,9 +461,13 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, o
                                        dist, zombie, size, sums, nbad, scale, xyz, rgb, nrm, cent, last_change,
                                        mask, stolen, drift, ptr, idx, wc, ws, wn, inv_seed, bv, bd, bsp, bdv, bo, bp)
             segn[h] = end - seg0[h]
-            if segn[h] + 26 * ns + 1 > segc[h]:  # <= 26 new targets per steal
-                tv, tt, used = _moved(tv, tt, used, seg0, segn, segc, h, max(2 * segc[h], segn[h] + 26 * ns + 1))
-            segn[h] = _new_targets(h, seg0[h] + segn[h], ns, bv, tv, tt, mask, ptr, idx) - seg0[h]
+            if bt.shape[0] < 26 * ns + 1:  # <= 26 new targets per steal
+                bt = np.empty(max(26 * ns + 1, 2 * bt.shape[0]), np.uint32)
+            nn = _new_targets(h, ns, bv, bt, mask, ptr, idx)
+            if segn[h] + nn > segc[h]:
+                tv, tt, used = _moved(tv, tt, used, seg0, segn, segc, h, max(2 * segc[h], segn[h] + nn))
+            _append_due(tv, tt, seg0[h] + segn[h], bt, nn)
+            segn[h] += nn
             if ch:
                 changed = True
         # PCL updateCentroid for the helpers whose leaves changed; empty ones are deleted
