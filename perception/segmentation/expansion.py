@@ -404,7 +404,7 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, o
     drift = np.zeros(nh)
     prev = np.empty(9)
     # target lists: helper h's is (tv, tt)[seg0[h]:seg0[h] + segn[h]], voxel and bound, in a place of segc[h]
-    # entries; a list that outgrows its place moves to the pool's end, which is compacted when mostly dead
+    # entries; a list that outgrows its place moves to the pool's end, compacted when more than half dead
     seg0 = np.zeros(nh, np.int64)
     segn = np.zeros(nh, np.int64)
     segc = np.zeros(nh, np.int64)
@@ -413,13 +413,12 @@ def _expand(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth, mask, o
     phead = np.full(nh, -1, np.int64)
     plen = np.zeros(nh, np.int64)
     pused = 0
-    bv = np.empty(1024, np.uint32)  # a turn's batch: voxel, distance, spatial term, stored distance, owner;
-    # and the due entries' list positions
+    bv = np.empty(1024, np.uint32)  # a turn's batch: voxel, distance, spatial term, stored distance, owner
     bd = np.empty(1024)
     bsp = np.empty(1024)
     bdv = np.empty(1024)
     bo = np.empty(1024, np.int32)
-    bp = np.empty(1024, np.uint64)
+    bp = np.empty(1024, np.uint64)  # the list positions of a turn's due targets
     bt = np.empty(1024, np.uint32)  # a turn's new targets
     for h in range(nh):
         n = seeds[h]
@@ -624,8 +623,9 @@ def expand_supervoxels(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, dep
         return _reference(*a)
     nv, nh = len(a[1]), len(a[0])
     cap = max(1024, 4 * nv)
-    # work arrays in one numpy buffer: freed whole, its pages come back for the next frame (numba's separate
-    # allocations cost ~2 500 fresh-page faults per noisy frame, ~5 us each here); mask: bit h of row
+    # work arrays in one numpy buffer (a workspace's, kept from frame to frame, or one freed whole, whose pages
+    # usually come back for the next frame; numba's separate allocations cost ~2 500 fresh-page faults per
+    # noisy frame, ~5 us each here); mask: bit h of row
     # h // 64 = owned by h or in h's list; tv, tt: the target lists' pool (voxel, bound); pv, pn: the
     # pending lists' pool (voxel, next). Voxel indices and list offsets (ptr) are unsigned (numba then
     # needs no negative-index wrap).
