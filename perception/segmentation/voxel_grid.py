@@ -774,6 +774,7 @@ def compute_voxel_normals(grid: VoxelGrid, viewpoint: np.ndarray | None = None, 
     nsum = np.empty(shape) if workspace is None else workspace.array("normals", shape, np.float64)
     normals = np.empty((len(grid.xyz), 3))
     # the CSR viewed unsigned: no negative-index wrap in the neighbour loops
-    _normals_kernel(np.ascontiguousarray(grid.xyz, np.float64), grid.nbr_ptr.view(np.uint64),
-                    grid.nbr_idx.view(np.uint32), vp, nsum, normals)
+    c = np.ascontiguousarray
+    _normals_kernel(c(grid.xyz, np.float64), c(grid.nbr_ptr, np.int64).view(np.uint64),
+                    c(grid.nbr_idx, np.int32).view(np.uint32), vp, nsum, normals)
     return normals
