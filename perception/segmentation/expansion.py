@@ -39,7 +39,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .prefetch import prefetch
+from .prefetch import prefetch, prefetch2
 
 __all__ = ["expand_reference", "expand_supervoxels"]
 
@@ -195,8 +195,11 @@ def _turn(h, it, turn, pused, tv, tt, seg0, segn, pv, pn, phead, plen, owner, di
         v = bv[i]
         w = bv[min(i + _AHEAD, nd - 1)]
         prefetch(xyz, w)
+        prefetch2(xyz, w, 2)  # a 24-byte row may end on the next cache line
         prefetch(rgb, w)
+        prefetch2(rgb, w, 2)
         prefetch(nrm, w)
+        prefetch2(nrm, w, 2)
         prefetch(dist, w)
         prefetch(owner, w)
         prefetch(ptr, w)
