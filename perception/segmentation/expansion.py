@@ -40,6 +40,7 @@ import numba as nb
 import numpy as np
 
 from .prefetch import prefetch, prefetch2
+from .workspace import Workspace
 
 __all__ = ["expand_reference", "expand_supervoxels"]
 
@@ -592,18 +593,14 @@ def _reference(seeds, xyz, rgb, nrm, ptr, idx, wc, ws, wn, seed_res, depth):
 
 
 def _arena(specs, workspace=None):
-    """Arrays of the given (length, dtype) as 64-byte aligned views of one numpy buffer (the workspace's
-    "expansion" buffer if one is given)."""
+    """Arrays of the given (length, dtype) as 64-byte aligned views of one buffer: the workspace's
+    "expansion" buffer, or a fresh one."""
     offsets, total = [], 0
     for n, dtype in specs:
         total = -(-total // 64) * 64
         offsets.append(total)
         total += n * np.dtype(dtype).itemsize
-    if workspace is not None:
-        buf = workspace.buffer("expansion", total)
-    else:
-        buf = np.empty(total + 64, np.uint8)
-        buf = buf[-buf.ctypes.data % 64:]
+    buf = (workspace if workspace is not None else Workspace()).buffer("expansion", total)
     return [buf[o:o + n * np.dtype(dt).itemsize].view(dt) for (n, dt), o in zip(specs, offsets, strict=True)]
 
 
