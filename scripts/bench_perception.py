@@ -5,8 +5,9 @@ depth noise on), rendered from the env once and cached in ``--cache`` (default
 ``out/bench_reference_frame.npz``); ``--synthetic`` uses ``shelf_scene`` instead (no env).
 Prints medians and ratios to baselines measured in the same run:
 
-* segmentation Hz per stage and per segmenter (SupervoxelSegmenter thesis defaults, tuned, tuned with
-  the single-camera transform, PlaneClusterSegmenter, RegionGrowingSegmenter), with WOv against the
+* segmentation Hz per stage and per segmenter (SupervoxelSegmenter thesis defaults, the equal-tuning
+  choice at the thesis's seed, tuned, tuned with the single-camera transform, PlaneClusterSegmenter,
+  RegionGrowingSegmenter), with WOv against the
   ground truth; ratio to the plane + cluster baseline and to the thesis's 0.402 Hz;
 * VFH ms per segment, ``compute_vfh_batch`` on the frame's segments and on random 1000-point segments,
   against a plain float64 numpy VFH (same formulas, not PCL's rounding);
@@ -43,6 +44,9 @@ from perception.vfh import N_BINS, VFH_COMPONENTS, compute_vfh_batch  # noqa: E4
 
 THESIS_HZ = 0.402  # the thesis's PCL pipeline, best parameters, one 640x480 cloud (section 4.2)
 TUNED = {"seed_resolution": 0.2, "threshold": 0.1}  # as scripts/reference_experiment.py
+# scripts/quality_protocol.py's choice for the merging with the thesis's supervoxels (seed 0.75): the one that
+# reaches PCL's LCCP on this frame (tests/test_segmentation_quality.py)
+EQUAL_TUNING_075 = {"threshold": 0.1, "rgb_color_space": True, "adapt_lambda": False}
 
 
 def _median_s(fn: Callable[[], object], repeats: int) -> float:
@@ -82,6 +86,7 @@ def bench_segmentation(cloud, gt: np.ndarray, repeats: int, rng: np.random.Gener
     """Segmentation wall time per segmenter and per stage; WOv against ground truth."""
     segmenters = {
         "supervoxel, thesis defaults": SupervoxelSegmenter(),
+        "supervoxel, equal tuning at seed 0.75": SupervoxelSegmenter(**EQUAL_TUNING_075),
         "supervoxel, tuned": SupervoxelSegmenter(**TUNED),
         "supervoxel, tuned + single-camera transform": SupervoxelSegmenter(**TUNED, use_single_camera_transform=True),
         "baseline plane + cluster": PlaneClusterSegmenter(rng=rng),

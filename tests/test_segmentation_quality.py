@@ -16,7 +16,10 @@ the defaults of PCL's ``pcl_example_lccp_segmentation``: concavity tolerance 10 
 ``out/bench_reference_frame.npz``: reference_experiment's first stored view, top camera, ``reset(seed=0)``, the
 env's default D435 depth noise); rgb, depth (m, float32), K, instances (-1 none) per pixel; the cloud is
 ``from_rgbd(rgb, depth, K, max_depth=4.0)`` (the benchmarks' cutoff). pcl_sv_labels / pcl_lccp_labels come from
-the same PCL program with the same parameters on that cloud.
+the same PCL program with the same parameters on that cloud. pcl_lccp_tuned_labels: PCL's side of the
+equal-tuning protocol of ``scripts/quality_protocol.py`` (``scripts/pcl/lccp_grid.cpp``): the same program at
+seed 0.25 with concavity tolerance 20 deg and k-factor 1, the LCCP grid point and seed of highest mean WOv on
+the protocol's 8 tuning frames (held-out poses, none of them this frame).
 
 The noisy variant adds D435-like axial noise to that depth (sigma = z^2 * 0.1 px / (f * 0.05 m) with f the
 stereo focal length at 87 deg over 640 px; seed 0; rounded to mm), written out here so that it does not
@@ -49,6 +52,15 @@ NOISY_PCA_CONVEX_WOV = 0.640595  # booleans (0, 1, 1, 0) with "pca" on the noisy
 REF_PCL_LCCP_WOV = 0.538893  # PCL SV + LCCP on the reference frame
 REF_PCL_SV_WOV = 0.214069  # PCL's supervoxels alone there
 REF_OURS_WOV = 0.436018  # thesis defaults there (0.414572 with convexity)
+# Equal tuning (scripts/quality_protocol.py): each side's choice on the same 8 tuning frames, scored here.
+REF_PCL_LCCP_TUNED_WOV = 0.624408  # seed 0.25, concavity tolerance 20 deg, k-factor 1 (tuning mean 0.7141)
+EQUAL_TUNING = {"seed_resolution": 0.25, "threshold": 0.1, "convexity_criterion": True}  # ours (tuning mean 0.6924)
+REF_OURS_TUNED_WOV = 0.700596
+# The protocol's choice for ours at the thesis's seed 0.75 (all of Table 4.4 but the merging's threshold and
+# booleans): tuning mean 0.5587 against LCCP's best there, 0.5333 (tolerance 15, k-factor 1, no smoothness,
+# 0.538657 here: below its example defaults' REF_PCL_LCCP_WOV).
+EQUAL_TUNING_SEED_075 = {"threshold": 0.1, "rgb_color_space": True, "adapt_lambda": False}  # manual lambda 0.5
+REF_OURS_TUNED_075_WOV = 0.591920
 
 
 def _cloud(f: np.lib.npyio.NpzFile, depth_m: np.ndarray) -> dict[str, np.ndarray]:
@@ -75,7 +87,8 @@ def reference_frame() -> dict[str, np.ndarray]:
     u, v = cloud.pixels[:, 0], cloud.pixels[:, 1]
     return {"points": cloud.points.astype(np.float32), "colors": cloud.colors,
             "gt": f["instances"][v, u].astype(np.int64), "pcl_sv": f["pcl_sv_labels"][v, u].astype(np.int64),
-            "pcl_lccp": f["pcl_lccp_labels"][v, u].astype(np.int64)}
+            "pcl_lccp": f["pcl_lccp_labels"][v, u].astype(np.int64),
+            "pcl_lccp_tuned": f["pcl_lccp_tuned_labels"][v, u].astype(np.int64)}
 
 
 @pytest.fixture(scope="module")
@@ -150,3 +163,21 @@ def test_merging_reaches_pcl_lccp_on_the_reference_frame(reference_frame) -> Non
     best = max(segmentation_metrics(f["gt"], SupervoxelSegmenter(**kw).segment(f["points"], f["colors"])).wov
                for kw in ({}, {"convexity_criterion": True}))
     assert best >= REF_PCL_LCCP_WOV
+
+
+def test_equal_tuning_reaches_pcl_lccp_on_the_reference_frame(reference_frame) -> None:
+    """Each side's choice on the same tuning frames (scripts/quality_protocol.py), scored on this frame."""
+    f = reference_frame
+    assert segmentation_metrics(f["gt"], f["pcl_lccp_tuned"]).wov == pytest.approx(REF_PCL_LCCP_TUNED_WOV, abs=1e-6)
+    ours = segmentation_metrics(f["gt"], SupervoxelSegmenter(**EQUAL_TUNING).segment(f["points"], f["colors"])).wov
+    assert ours >= REF_OURS_TUNED_WOV - 1e-6  # regression guard
+    assert ours >= REF_PCL_LCCP_TUNED_WOV
+
+
+def test_equal_tuning_at_the_thesis_seed_reaches_pcl_lccp_on_the_reference_frame(reference_frame) -> None:
+    """The same protocol with the seed held at the thesis's 0.75 m: the speed goal's supervoxels."""
+    f = reference_frame
+    labels = SupervoxelSegmenter(**EQUAL_TUNING_SEED_075).segment(f["points"], f["colors"])
+    ours = segmentation_metrics(f["gt"], labels).wov
+    assert ours >= REF_OURS_TUNED_075_WOV - 1e-6  # regression guard
+    assert ours >= REF_PCL_LCCP_WOV  # LCCP's own choice at 0.75 scores lower here (0.538657)

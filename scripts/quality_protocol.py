@@ -1,0 +1,249 @@
+"""Our merging against PCL's LCCP under one tuning protocol for both, scored on the reference frame.
+
+Both pipelines start from the same VCCS (voxel 0.015 m, colour 0.2, spatial 0.4, normal 1.0: the thesis's
+values; our supervoxels equal PCL's on 99.97 % of the reference frame's points). Each then chooses the
+rest on the same tuning frames by the mean weighted overlap (WOv) with ground truth, and that choice alone
+is scored on the reference frame:
+
+* tuning frames: the four held-out pose pairs of ``reference_experiment.py`` (``HELDOUT_POSES``, stored
+  and query view, env depth noise on, top camera, ``reset(seed=0)``): 8 frames, none of them the
+  reference frame;
+* reference frame: ``tests/data/seg_reference_frame.npz`` (the benchmarks' noisy frame), cut at 4 m;
+* grid for both: ``seed_resolution`` 0.25-0.75 in steps of 0.05 (the thesis's Table 4.3);
+* ours (``SupervoxelSegmenter``): ``threshold`` 0.1 / 0.2 / 0.3 (Table 4.3) x ``rgb_color_space`` x
+  ``convexity_criterion`` x {adaptive lambda, equalisation, manual lambda 0.5};
+* PCL 1.13 ``LCCPSegmentation``: concavity tolerance 5 / 10 / 15 / 20 / 30 deg x k-factor 0 / 1 x
+  smoothness check off / on (``scripts/pcl/lccp_grid.cpp``).
+
+PCL is not a dependency. With ``--pcl-bin`` (the built ``lccp_grid``) the script writes each frame as a
+PCD and runs it once per frame and seed; its label files stay in ``--out``/pcl, so a later run needs no
+binary. Without PCL labels only our side is run. Results per frame and seed are cached in ``--out``/cache
+(a rerun resumes); ``summary.json`` and ``wov_by_seed.png`` are written atomically.
+
+Usage::
+
+    python scripts/quality_protocol.py                                  # ours only
+    python scripts/quality_protocol.py --pcl-bin /path/to/lccp_grid     # both
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from perception.evaluation import segmentation_metrics  # noqa: E402
+from perception.pcd import write_pcd  # noqa: E402
+from perception.pointcloud import PointCloud, from_rgbd  # noqa: E402
+from perception.segmentation import SupervoxelSegmenter  # noqa: E402
+from perception.segmentation.merging import RegionMerger  # noqa: E402
+
+__all__ = ["SEEDS", "OUR_GRID", "PCL_GRID", "our_scores", "pcl_scores", "choose", "main"]
+
+ROOT = Path(__file__).resolve().parents[1]
+REFERENCE = ROOT / "tests" / "data" / "seg_reference_frame.npz"
+SEEDS = tuple(round(0.25 + 0.05 * i, 2) for i in range(11))
+MODES = {"adaptive": (True, False), "equalised": (False, True), "manual": (False, False)}
+OUR_GRID = tuple({"threshold": t, "rgb_color_space": r, "convexity_criterion": c, "mode": m}
+                 for t, r, c, m in itertools.product((0.1, 0.2, 0.3), (False, True), (False, True), MODES))
+PCL_GRID = tuple({"concavity_tolerance": t, "k_factor": k, "smoothness_check": s}
+                 for t, k, s in itertools.product((5, 10, 15, 20, 30), (0, 1), (0, 1)))
+MAX_DEPTH = 4.0
+
+
+def our_key(p: dict) -> str:
+    return (f"threshold={p['threshold']} rgb={int(p['rgb_color_space'])} convexity={int(p['convexity_criterion'])} "
+            f"{p['mode']}")
+
+
+def pcl_key(p: dict) -> str:
+    return f"c{p['concavity_tolerance']}_k{p['k_factor']}_s{p['smoothness_check']}"
+
+
+def segmenter_params(seed: float, p: dict) -> dict:
+    """SupervoxelSegmenter keywords of a grid point."""
+    adapt, equal = MODES[p["mode"]]
+    return {"seed_resolution": seed, "threshold": p["threshold"], "rgb_color_space": p["rgb_color_space"],
+            "convexity_criterion": p["convexity_criterion"], "adapt_lambda": adapt, "equalization": equal}
+
+
+def _cloud(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, instances: np.ndarray) -> dict[str, np.ndarray]:
+    c = from_rgbd(rgb, depth, K, max_depth=MAX_DEPTH)
+    return {"points": c.points.astype(np.float32), "colors": c.colors, "pixels": c.pixels,
+            "gt": instances[c.pixels[:, 1], c.pixels[:, 0]].astype(np.int64)}
+
+
+def load_frames(out: Path) -> dict[str, dict[str, np.ndarray]]:
+    """The 8 tuning frames (rendered once, cached in ``out``/frames) and the reference frame ("ref")."""
+    from tqdm import tqdm
+
+    from reference_experiment import HELDOUT_POSES, render_env_frames
+
+    frames: dict[str, dict[str, np.ndarray]] = {}
+    cache = out / "frames"
+    cache.mkdir(parents=True, exist_ok=True)
+    for i, start in enumerate(tqdm(HELDOUT_POSES, desc="tuning frames", leave=False)):
+        names = [cache / f"h{i}{v}.npz" for v in "ab"]
+        if not all(n.exists() for n in names):
+            for name, fr in zip(names, render_env_frames(0.6, True, start=start)):
+                tmp = name.with_name(name.stem + ".tmp.npz")
+                np.savez_compressed(tmp, rgb=fr.rgb, depth=fr.depth, K=fr.K, instances=fr.instances)
+                tmp.replace(name)
+        for name in names:
+            with np.load(name) as z:
+                frames[name.stem] = _cloud(z["rgb"], z["depth"], z["K"], z["instances"])
+    with np.load(REFERENCE) as z:
+        frames["ref"] = _cloud(z["rgb"], z["depth"], z["K"], z["instances"])
+    return frames
+
+
+def _write_json(path: Path, data: dict) -> None:
+    from reference_experiment import write_json
+
+    write_json(path, data)
+
+
+def our_scores(frame: dict[str, np.ndarray], seed: float) -> dict[str, float]:
+    """WOv of every grid point of ours at one seed resolution (VCCS run once, merged per grid point)."""
+    sv = SupervoxelSegmenter(seed_resolution=seed).supervoxels(frame["points"], frame["colors"])
+    lut_none = np.array([-1])
+    scores = {}
+    for p in OUR_GRID:
+        kw = segmenter_params(seed, p)
+        merger = RegionMerger(kw["threshold"], kw["rgb_color_space"], kw["convexity_criterion"],
+                              kw["adapt_lambda"], kw["equalization"], 0.5, (0.0, 0.0, 0.0), "vccs")
+        m = merger.merge(sv.voxel_labels, sv.grid.xyz, sv.grid.rgb, sv.centroid_xyz, sv.centroid_normal,
+                         sv.adjacency)
+        labels = np.concatenate([m.region_of, lut_none])[sv.point_labels]
+        scores[our_key(p)] = segmentation_metrics(frame["gt"], labels).wov
+    return scores
+
+
+def _read_labels(path: Path, n: int) -> np.ndarray:
+    if not path.exists():
+        raise FileNotFoundError(f"PCL labels {path} are missing (run with --pcl-bin)")
+    labels = np.loadtxt(path, dtype=np.int64)
+    if labels.shape != (n,):
+        raise ValueError(f"{path}: {labels.shape[0] if labels.ndim else 0} labels for a cloud of {n} points")
+    return labels
+
+
+def pcl_scores(frame: dict[str, np.ndarray], name: str, seed: float, pcl_dir: Path,
+               pcl_bin: Path | None) -> dict[str, float] | None:
+    """WOv of every LCCP grid point at one seed; None when its labels are absent and there is no binary."""
+    prefix = pcl_dir / f"{name}_{seed}"
+    files = [Path(f"{prefix}_sv.txt")] + [Path(f"{prefix}_{pcl_key(p)}.txt") for p in PCL_GRID]
+    if not all(f.exists() for f in files):
+        if pcl_bin is None:
+            return None
+        pcd = pcl_dir / f"{name}.pcd"
+        if not pcd.exists():
+            write_pcd(pcd, PointCloud(frame["points"].astype(np.float64), frame["colors"], frame["pixels"]))
+        subprocess.run([str(pcl_bin), str(pcd), str(prefix), str(seed)], check=True, capture_output=True)
+    n = frame["points"].shape[0]
+    sv = _read_labels(files[0], n)
+    scores = {}
+    for p, f in zip(PCL_GRID, files[1:]):
+        labels = _read_labels(f, n)
+        labels[sv == 0] = -1  # PCL's label 0 = points of no supervoxel
+        scores[pcl_key(p)] = segmentation_metrics(frame["gt"], labels).wov
+    return scores
+
+
+def choose(table: dict[str, dict[float, dict[str, float]]], tuning: list[str]) -> dict:
+    """The seed and grid point of highest mean tuning WOv, its reference-frame WOv, and per-seed bests."""
+    per_seed = {}
+    for seed in SEEDS:
+        keys = table[tuning[0]][seed]
+        means = {k: float(np.mean([table[f][seed][k] for f in tuning])) for k in keys}
+        k = max(means, key=means.get)
+        per_seed[seed] = {"params": k, "tuning_mean": means[k], "ref": table["ref"][seed][k]}
+    seed = max(per_seed, key=lambda s: per_seed[s]["tuning_mean"])
+    best = per_seed[seed]
+    return {"seed_resolution": seed, **best, "per_frame": {f: table[f][seed][best["params"]] for f in table},
+            "per_seed": per_seed}
+
+
+def _plot(path: Path, chosen: dict[str, dict]) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7, 4))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    for (name, c), colour in zip(chosen.items(), ("tab:blue", "tab:orange")):
+        s = sorted(c["per_seed"])
+        ax.plot(s, [c["per_seed"][x]["tuning_mean"] for x in s], "-o", color=colour, label=f"{name}: tuning mean")
+        ax.plot(s, [c["per_seed"][x]["ref"] for x in s], "--s", color=colour, label=f"{name}: reference frame")
+    ax.set_xlabel("seed_resolution (m); other parameters: best tuning mean at that seed")
+    ax.set_ylabel("weighted overlap")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=120, bbox_inches="tight")
+    tmp.replace(path)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    from tqdm import tqdm
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("out/quality"))
+    ap.add_argument("--pcl-bin", type=Path, default=None, help="built scripts/pcl/lccp_grid.cpp")
+    args = ap.parse_args(argv)
+    if args.pcl_bin is not None and not args.pcl_bin.is_file():
+        ap.error(f"--pcl-bin: no such file {args.pcl_bin}")
+    t0 = time.perf_counter()
+    frames = load_frames(args.out)
+    (args.out / "cache").mkdir(parents=True, exist_ok=True)
+    (args.out / "pcl").mkdir(parents=True, exist_ok=True)
+    ours: dict[str, dict[float, dict[str, float]]] = {f: {} for f in frames}
+    pcl: dict[str, dict[float, dict[str, float]]] | None = {f: {} for f in frames}
+    for name, seed in tqdm(list(itertools.product(frames, SEEDS)), desc="frames x seeds"):
+        cached = args.out / "cache" / f"{name}_{seed}.json"
+        entry = json.loads(cached.read_text()) if cached.exists() else {}
+        if "ours" not in entry:
+            entry["ours"] = our_scores(frames[name], seed)
+            _write_json(cached, entry)
+        ours[name][seed] = entry["ours"]
+        if pcl is not None:
+            if "pcl" not in entry:
+                got = pcl_scores(frames[name], name, seed, args.out / "pcl", args.pcl_bin)
+                if got is None:
+                    pcl = None
+                    continue
+                entry["pcl"] = got
+                _write_json(cached, entry)
+            pcl[name][seed] = entry["pcl"]
+    tuning = [f for f in frames if f != "ref"]
+    chosen = {"ours (Verdoja et al. merging)": choose(ours, tuning)}
+    if pcl is not None:
+        chosen["PCL LCCP"] = choose(pcl, tuning)
+    print(f"\nchosen on {len(tuning)} tuning frames (mean WOv), scored on the reference frame:")
+    for name, c in chosen.items():
+        wins = ""
+        if pcl is not None:
+            other = next(v for k, v in chosen.items() if k != name)
+            wins = f", above the other on {sum(c['per_frame'][f] > other['per_frame'][f] for f in tuning)}/8"
+        print(f"  {name:<30} seed {c['seed_resolution']:.2f} {c['params']}: tuning mean {c['tuning_mean']:.4f}"
+              f"{wins}, reference frame {c['ref']:.4f}")
+    summary = {"command": " ".join(sys.argv), "tuning_frames": tuning, "seeds": list(SEEDS),
+               "chosen": {k: {**v, "per_seed": {str(s): x for s, x in v["per_seed"].items()}}
+                          for k, v in chosen.items()},
+               "seconds": time.perf_counter() - t0}
+    _write_json(args.out / "summary.json", summary)
+    _plot(args.out / "wov_by_seed.png", chosen)
+    print(f"wrote {args.out / 'summary.json'} and {args.out / 'wov_by_seed.png'}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()

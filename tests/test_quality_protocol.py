@@ -1,0 +1,57 @@
+"""scripts/quality_protocol.py: the choice on the tuning frames, PCL label files, our grid on a small cloud."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+
+import quality_protocol as qp  # noqa: E402
+from perception.segmentation import SupervoxelSegmenter  # noqa: E402
+from perception.segmentation.synthetic import shelf_scene  # noqa: E402
+
+
+def test_choose_takes_the_best_tuning_mean_and_reports_the_reference_frame() -> None:
+    frames = ["a", "b", "ref"]
+    table = {f: {s: {"p": 0.5, "q": 0.4} for s in qp.SEEDS} for f in frames}
+    table["a"][0.4] = {"p": 0.9, "q": 0.1}
+    table["b"][0.4] = {"p": 0.7, "q": 0.2}
+    table["ref"][0.4] = {"p": 0.3, "q": 0.95}  # the reference frame never enters the choice
+    c = qp.choose(table, ["a", "b"])
+    assert c["seed_resolution"] == 0.4 and c["params"] == "p"
+    assert c["tuning_mean"] == pytest.approx(0.8) and c["ref"] == 0.3
+    assert c["per_frame"] == {"a": 0.9, "b": 0.7, "ref": 0.3}
+    assert c["per_seed"][0.25]["tuning_mean"] == pytest.approx(0.5)
+
+
+def test_pcl_scores_need_labels_or_a_binary(tmp_path: Path) -> None:
+    frame = {"points": np.zeros((3, 3), np.float32), "colors": np.zeros((3, 3), np.uint8),
+             "pixels": np.zeros((3, 2), np.int64), "gt": np.array([0, 0, 1])}
+    assert qp.pcl_scores(frame, "f", 0.25, tmp_path, None) is None
+    (tmp_path / "f_0.25_sv.txt").write_text("1\n1\n0\n")
+    for p in qp.PCL_GRID:
+        (tmp_path / f"f_0.25_{qp.pcl_key(p)}.txt").write_text("3\n3\n3\n")
+    scores = qp.pcl_scores(frame, "f", 0.25, tmp_path, None)
+    assert set(scores) == {qp.pcl_key(p) for p in qp.PCL_GRID}
+    # the third point is in no PCL supervoxel (label 0), so in no segment: WOv 2/3 (4/9 if it were)
+    assert all(v == pytest.approx(2 / 3) for v in scores.values())
+    (tmp_path / "f_0.25_c5_k0_s0.txt").write_text("3\n3\n")
+    with pytest.raises(ValueError, match="f_0.25_c5_k0_s0.txt: 2 labels for a cloud of 3 points"):
+        qp.pcl_scores(frame, "f", 0.25, tmp_path, None)
+
+
+def test_our_grid_scores_equal_the_segmenter_with_those_parameters() -> None:
+    pts, cols, lab = shelf_scene(np.random.default_rng(0))
+    ok = np.isfinite(pts).all(axis=1)
+    frame = {"points": pts[ok].astype(np.float32), "colors": cols[ok], "gt": lab[ok].astype(np.int64)}
+    scores = qp.our_scores(frame, 0.3)
+    assert len(scores) == len(qp.OUR_GRID) == 36
+    from perception.evaluation import segmentation_metrics
+
+    for p in (qp.OUR_GRID[0], qp.OUR_GRID[-1], qp.OUR_GRID[17]):
+        labels = SupervoxelSegmenter(**qp.segmenter_params(0.3, p)).segment(frame["points"], frame["colors"])
+        assert scores[qp.our_key(p)] == segmentation_metrics(frame["gt"], labels).wov
