@@ -38,7 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
+
+from reference_experiment import HELDOUT_POSES, render_env_frames, write_json  # noqa: E402
 
 from perception.evaluation import segmentation_metrics  # noqa: E402
 from perception.pcd import write_pcd  # noqa: E402
@@ -85,15 +87,13 @@ def load_frames(out: Path) -> dict[str, dict[str, np.ndarray]]:
     """The 8 tuning frames (rendered once, cached in ``out``/frames) and the reference frame ("ref")."""
     from tqdm import tqdm
 
-    from reference_experiment import HELDOUT_POSES, render_env_frames
-
     frames: dict[str, dict[str, np.ndarray]] = {}
     cache = out / "frames"
     cache.mkdir(parents=True, exist_ok=True)
     for i, start in enumerate(tqdm(HELDOUT_POSES, desc="tuning frames", leave=False)):
         names = [cache / f"h{i}{v}.npz" for v in "ab"]
         if not all(n.exists() for n in names):
-            for name, fr in zip(names, render_env_frames(0.6, True, start=start)):
+            for name, fr in zip(names, render_env_frames(0.6, True, start=start), strict=True):
                 tmp = name.with_name(name.stem + ".tmp.npz")
                 np.savez_compressed(tmp, rgb=fr.rgb, depth=fr.depth, K=fr.K, instances=fr.instances)
                 tmp.replace(name)
@@ -103,12 +103,6 @@ def load_frames(out: Path) -> dict[str, dict[str, np.ndarray]]:
     with np.load(REFERENCE) as z:
         frames["ref"] = _cloud(z["rgb"], z["depth"], z["K"], z["instances"])
     return frames
-
-
-def _write_json(path: Path, data: dict) -> None:
-    from reference_experiment import write_json
-
-    write_json(path, data)
 
 
 def our_scores(frame: dict[str, np.ndarray], seed: float) -> dict[str, float]:
@@ -151,7 +145,7 @@ def pcl_scores(frame: dict[str, np.ndarray], name: str, seed: float, pcl_dir: Pa
     n = frame["points"].shape[0]
     sv = _read_labels(files[0], n)
     scores = {}
-    for p, f in zip(PCL_GRID, files[1:]):
+    for p, f in zip(PCL_GRID, files[1:], strict=True):
         labels = _read_labels(f, n)
         labels[sv == 0] = -1  # PCL's label 0 = points of no supervoxel
         scores[pcl_key(p)] = segmentation_metrics(frame["gt"], labels).wov
@@ -179,7 +173,7 @@ def _plot(path: Path, chosen: dict[str, dict]) -> None:
     fig = Figure(figsize=(7, 4))
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    for (name, c), colour in zip(chosen.items(), ("tab:blue", "tab:orange")):
+    for (name, c), colour in zip(chosen.items(), ("tab:blue", "tab:orange")[:len(chosen)], strict=True):
         s = sorted(c["per_seed"])
         ax.plot(s, [c["per_seed"][x]["tuning_mean"] for x in s], "-o", color=colour, label=f"{name}: tuning mean")
         ax.plot(s, [c["per_seed"][x]["ref"] for x in s], "--s", color=colour, label=f"{name}: reference frame")
@@ -212,7 +206,7 @@ def main(argv: list[str] | None = None) -> dict:
         entry = json.loads(cached.read_text()) if cached.exists() else {}
         if "ours" not in entry:
             entry["ours"] = our_scores(frames[name], seed)
-            _write_json(cached, entry)
+            write_json(cached, entry)
         ours[name][seed] = entry["ours"]
         if pcl is not None:
             if "pcl" not in entry:
@@ -221,7 +215,7 @@ def main(argv: list[str] | None = None) -> dict:
                     pcl = None
                     continue
                 entry["pcl"] = got
-                _write_json(cached, entry)
+                write_json(cached, entry)
             pcl[name][seed] = entry["pcl"]
     tuning = [f for f in frames if f != "ref"]
     chosen = {"ours (Verdoja et al. merging)": choose(ours, tuning)}
@@ -235,11 +229,15 @@ def main(argv: list[str] | None = None) -> dict:
             wins = f", above the other on {sum(c['per_frame'][f] > other['per_frame'][f] for f in tuning)}/8"
         print(f"  {name:<30} seed {c['seed_resolution']:.2f} {c['params']}: tuning mean {c['tuning_mean']:.4f}"
               f"{wins}, reference frame {c['ref']:.4f}")
+    print(f"with the seed held at the thesis's {SEEDS[-1]}:")
+    for name, c in chosen.items():
+        x = c["per_seed"][SEEDS[-1]]
+        print(f"  {name:<30} {x['params']}: tuning mean {x['tuning_mean']:.4f}, reference frame {x['ref']:.4f}")
     summary = {"command": " ".join(sys.argv), "tuning_frames": tuning, "seeds": list(SEEDS),
                "chosen": {k: {**v, "per_seed": {str(s): x for s, x in v["per_seed"].items()}}
                           for k, v in chosen.items()},
                "seconds": time.perf_counter() - t0}
-    _write_json(args.out / "summary.json", summary)
+    write_json(args.out / "summary.json", summary)
     _plot(args.out / "wov_by_seed.png", chosen)
     print(f"wrote {args.out / 'summary.json'} and {args.out / 'wov_by_seed.png'}")
     return summary

@@ -11,6 +11,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
 
 import quality_protocol as qp  # noqa: E402
+
 from perception.segmentation import SupervoxelSegmenter  # noqa: E402
 from perception.segmentation.synthetic import shelf_scene  # noqa: E402
 
