@@ -8,7 +8,8 @@ is scored on the reference frame:
 * tuning frames: the four held-out pose pairs of ``reference_experiment.py`` (``HELDOUT_POSES``, stored
   and query view, env depth noise on, top camera, ``reset(seed=0)``): 8 frames, none of them the
   reference frame;
-* reference frame: ``tests/data/seg_reference_frame.npz`` (the benchmarks' noisy frame), cut at 4 m;
+* reference frame: ``tests/data/seg_reference_frame.npz`` (the benchmarks' noisy frame), cut at 4 m
+  (``--depth-noise off``: noise-free tuning frames, scored on ``tests/data/seg_env_frame.npz``);
 * grid for both: ``seed_resolution`` 0.25-0.75 in steps of 0.05 (the thesis's Table 4.3);
 * ours (``SupervoxelSegmenter``): ``threshold`` 0.1 / 0.2 / 0.3 (Table 4.3) x ``rgb_color_space`` x
   ``convexity_criterion`` x {adaptive lambda, equalisation, manual lambda 0.5};
@@ -52,6 +53,7 @@ __all__ = ["SEEDS", "OUR_GRID", "PCL_GRID", "our_scores", "pcl_scores", "choose"
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "tests" / "data" / "seg_reference_frame.npz"
+CLEAN_FRAME = ROOT / "tests" / "data" / "seg_env_frame.npz"  # --depth-noise off: the noise-free env frame
 SEEDS = tuple(round(0.25 + 0.05 * i, 2) for i in range(11))
 MODES = {"adaptive": (True, False), "equalised": (False, True), "manual": (False, False)}
 OUR_GRID = tuple({"threshold": t, "rgb_color_space": r, "convexity_criterion": c, "mode": m}
@@ -83,8 +85,8 @@ def _cloud(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, instances: np.ndar
             "gt": instances[c.pixels[:, 1], c.pixels[:, 0]].astype(np.int64)}
 
 
-def load_frames(out: Path) -> dict[str, dict[str, np.ndarray]]:
-    """The 8 tuning frames (rendered once, cached in ``out``/frames) and the reference frame ("ref")."""
+def load_frames(out: Path, depth_noise: bool = True) -> dict[str, dict[str, np.ndarray]]:
+    """The 8 tuning frames (rendered once, cached in ``out``/frames) and the evaluation frame ("ref")."""
     from tqdm import tqdm
 
     frames: dict[str, dict[str, np.ndarray]] = {}
@@ -93,15 +95,19 @@ def load_frames(out: Path) -> dict[str, dict[str, np.ndarray]]:
     for i, start in enumerate(tqdm(HELDOUT_POSES, desc="tuning frames", leave=False)):
         names = [cache / f"h{i}{v}.npz" for v in "ab"]
         if not all(n.exists() for n in names):
-            for name, fr in zip(names, render_env_frames(0.6, True, start=start), strict=True):
+            for name, fr in zip(names, render_env_frames(0.6, depth_noise, start=start), strict=True):
                 tmp = name.with_name(name.stem + ".tmp.npz")
                 np.savez_compressed(tmp, rgb=fr.rgb, depth=fr.depth, K=fr.K, instances=fr.instances)
                 tmp.replace(name)
         for name in names:
             with np.load(name) as z:
                 frames[name.stem] = _cloud(z["rgb"], z["depth"], z["K"], z["instances"])
-    with np.load(REFERENCE) as z:
-        frames["ref"] = _cloud(z["rgb"], z["depth"], z["K"], z["instances"])
+    if depth_noise:
+        with np.load(REFERENCE) as z:
+            frames["ref"] = _cloud(z["rgb"], z["depth"], z["K"], z["instances"])
+    else:
+        with np.load(CLEAN_FRAME) as z:
+            frames["ref"] = _cloud(z["rgb"], z["depth_mm"] / 1000.0, z["K"], z["gt"])
     return frames
 
 
@@ -166,6 +172,17 @@ def choose(table: dict[str, dict[float, dict[str, float]]], tuning: list[str]) -
             "per_seed": per_seed}
 
 
+def _read_cache(path: Path) -> dict:
+    """A frame's cached scores; an unreadable file is recomputed (it is written atomically, so rare)."""
+    if not path.exists():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        print(f"warning: {path} is unreadable ({e}); recomputing it", file=sys.stderr)
+        return {}
+
+
 def _plot(path: Path, chosen: dict[str, dict]) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -190,26 +207,32 @@ def main(argv: list[str] | None = None) -> dict:
     from tqdm import tqdm
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", type=Path, default=Path("out/quality"))
+    ap.add_argument("--out", type=Path, default=None, help="default out/quality (noise on), out/quality_clean")
+    ap.add_argument("--depth-noise", choices=("on", "off"), default="on",
+                    help="off: noise-free tuning frames, scored on tests/data/seg_env_frame.npz (the env's "
+                         "default pose, reset(seed=0))")
     ap.add_argument("--pcl-bin", type=Path, default=None, help="built scripts/pcl/lccp_grid.cpp")
     args = ap.parse_args(argv)
     if args.pcl_bin is not None and not args.pcl_bin.is_file():
         ap.error(f"--pcl-bin: no such file {args.pcl_bin}")
     t0 = time.perf_counter()
-    frames = load_frames(args.out)
+    noise = args.depth_noise == "on"
+    if args.out is None:
+        args.out = Path("out/quality" if noise else "out/quality_clean")
+    frames = load_frames(args.out, noise)
     (args.out / "cache").mkdir(parents=True, exist_ok=True)
     (args.out / "pcl").mkdir(parents=True, exist_ok=True)
     ours: dict[str, dict[float, dict[str, float]]] = {f: {} for f in frames}
     pcl: dict[str, dict[float, dict[str, float]]] | None = {f: {} for f in frames}
     for name, seed in tqdm(list(itertools.product(frames, SEEDS)), desc="frames x seeds"):
         cached = args.out / "cache" / f"{name}_{seed}.json"
-        entry = json.loads(cached.read_text()) if cached.exists() else {}
-        if "ours" not in entry:
+        entry = _read_cache(cached)
+        if set(entry.get("ours", ())) != {our_key(p) for p in OUR_GRID}:  # absent, or of another grid
             entry["ours"] = our_scores(frames[name], seed)
             write_json(cached, entry)
         ours[name][seed] = entry["ours"]
         if pcl is not None:
-            if "pcl" not in entry:
+            if set(entry.get("pcl", ())) != {pcl_key(p) for p in PCL_GRID}:
                 got = pcl_scores(frames[name], name, seed, args.out / "pcl", args.pcl_bin)
                 if got is None:
                     pcl = None
@@ -233,7 +256,7 @@ def main(argv: list[str] | None = None) -> dict:
     for name, c in chosen.items():
         x = c["per_seed"][SEEDS[-1]]
         print(f"  {name:<30} {x['params']}: tuning mean {x['tuning_mean']:.4f}, reference frame {x['ref']:.4f}")
-    summary = {"command": " ".join(sys.argv), "tuning_frames": tuning, "seeds": list(SEEDS),
+    summary = {"command": " ".join(sys.argv), "depth_noise": noise, "tuning_frames": tuning, "seeds": list(SEEDS),
                "chosen": {k: {**v, "per_seed": {str(s): x for s, x in v["per_seed"].items()}}
                           for k, v in chosen.items()},
                "seconds": time.perf_counter() - t0}

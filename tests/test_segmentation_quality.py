@@ -155,9 +155,10 @@ def test_reference_frame_pcl_labels_and_supervoxels(reference_frame) -> None:
     assert segmentation_metrics(f["gt"], labels).wov >= REF_OURS_WOV - 1e-6  # regression guard
 
 
-@pytest.mark.xfail(strict=True, reason="goal not reached: WOv 0.4360 (defaults) / 0.4146 (convexity) vs PCL SV+LCCP "
-                                       "0.5389 on the noisy reference frame (the floor: IoU 0.725 vs 0.866); strict: "
-                                       "remove this mark once it passes")
+@pytest.mark.xfail(strict=True, reason="not reached with the thesis's merging values: WOv 0.4360 (defaults) / 0.4146 "
+                                       "(convexity) vs PCL SV+LCCP 0.5389 on the noisy reference frame (the floor: IoU "
+                                       "0.725 vs 0.866); reached under equal tuning (tests below); strict: remove this "
+                                       "mark once it passes")
 def test_merging_reaches_pcl_lccp_on_the_reference_frame(reference_frame) -> None:
     f = reference_frame
     best = max(segmentation_metrics(f["gt"], SupervoxelSegmenter(**kw).segment(f["points"], f["colors"])).wov
