@@ -47,7 +47,6 @@ from perception.evaluation import segmentation_metrics  # noqa: E402
 from perception.pcd import write_pcd  # noqa: E402
 from perception.pointcloud import PointCloud, from_rgbd  # noqa: E402
 from perception.segmentation import SupervoxelSegmenter  # noqa: E402
-from perception.segmentation.merging import RegionMerger  # noqa: E402
 
 __all__ = ["SEEDS", "OUR_GRID", "PCL_GRID", "our_scores", "pcl_scores", "choose", "main"]
 
@@ -114,15 +113,9 @@ def load_frames(out: Path, depth_noise: bool = True) -> dict[str, dict[str, np.n
 def our_scores(frame: dict[str, np.ndarray], seed: float) -> dict[str, float]:
     """WOv of every grid point of ours at one seed resolution (VCCS run once, merged per grid point)."""
     sv = SupervoxelSegmenter(seed_resolution=seed).supervoxels(frame["points"], frame["colors"])
-    lut_none = np.array([-1])
     scores = {}
     for p in OUR_GRID:
-        kw = segmenter_params(seed, p)
-        merger = RegionMerger(kw["threshold"], kw["rgb_color_space"], kw["convexity_criterion"],
-                              kw["adapt_lambda"], kw["equalization"], 0.5, (0.0, 0.0, 0.0), "vccs")
-        m = merger.merge(sv.voxel_labels, sv.grid.xyz, sv.grid.rgb, sv.centroid_xyz, sv.centroid_normal,
-                         sv.adjacency)
-        labels = np.concatenate([m.region_of, lut_none])[sv.point_labels]
+        labels, _ = SupervoxelSegmenter(**segmenter_params(seed, p)).merge_supervoxels(sv)
         scores[our_key(p)] = segmentation_metrics(frame["gt"], labels).wov
     return scores
 
@@ -147,7 +140,9 @@ def pcl_scores(frame: dict[str, np.ndarray], name: str, seed: float, pcl_dir: Pa
         pcd = pcl_dir / f"{name}.pcd"
         if not pcd.exists():
             write_pcd(pcd, PointCloud(frame["points"].astype(np.float64), frame["colors"], frame["pixels"]))
-        subprocess.run([str(pcl_bin), str(pcd), str(prefix), str(seed)], check=True, capture_output=True)
+        run = subprocess.run([str(pcl_bin), str(pcd), str(prefix), str(seed)], capture_output=True, text=True)
+        if run.returncode:
+            raise RuntimeError(f"{pcl_bin} {pcd} {prefix} {seed} failed ({run.returncode}): {run.stderr.strip()}")
     n = frame["points"].shape[0]
     sv = _read_labels(files[0], n)
     scores = {}
@@ -193,7 +188,7 @@ def _plot(path: Path, chosen: dict[str, dict]) -> None:
     for (name, c), colour in zip(chosen.items(), ("tab:blue", "tab:orange")[:len(chosen)], strict=True):
         s = sorted(c["per_seed"])
         ax.plot(s, [c["per_seed"][x]["tuning_mean"] for x in s], "-o", color=colour, label=f"{name}: tuning mean")
-        ax.plot(s, [c["per_seed"][x]["ref"] for x in s], "--s", color=colour, label=f"{name}: reference frame")
+        ax.plot(s, [c["per_seed"][x]["ref"] for x in s], "--s", color=colour, label=f"{name}: evaluation frame")
     ax.set_xlabel("seed_resolution (m); other parameters: best tuning mean at that seed")
     ax.set_ylabel("weighted overlap")
     ax.grid(alpha=0.3)

@@ -292,3 +292,17 @@ def test_expansion_centroids_are_exact_means() -> None:
         s = normals[members].sum(0)
         if np.isfinite(s).all():
             np.testing.assert_allclose(cn[h], s / np.linalg.norm(s), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [0, 2, None])
+def test_merging_one_vccs_run_with_other_parameters_equals_segment(boxes, n: int | None) -> None:
+    pts, cols, _ = boxes
+    if n is not None:
+        pts, cols = pts[:n], cols[:n]
+    sv = SupervoxelSegmenter(seed_resolution=0.15).supervoxels(pts, cols)
+    for kw in ({"threshold": 0.1}, {"threshold": 0.3, "convexity_criterion": True},
+               {"rgb_color_space": True, "adapt_lambda": False, "equalization": True}):
+        seg = SupervoxelSegmenter(seed_resolution=0.15, **kw)
+        labels, merge = seg.merge_supervoxels(sv)
+        np.testing.assert_array_equal(labels, seg.segment(pts, cols))
+        assert labels.shape == (pts.shape[0],) and merge.n_regions == len(np.unique(labels[labels >= 0]))

@@ -143,17 +143,22 @@ class SupervoxelSegmenter:
         t0 = time.perf_counter()
         sv = self.supervoxels(points, colors)
         t1 = time.perf_counter()
-        k = sv.centroid_xyz.shape[0]
-        merge = self.merger.merge(sv.voxel_labels, sv.grid.xyz, sv.grid.rgb, sv.centroid_xyz,
-                                  sv.centroid_normal, sv.adjacency)
-        lut = np.append(merge.region_of, -1)  # index -1 -> -1
-        labels = lut[sv.point_labels] if k else np.full(sv.point_labels.shape[0], -1, np.int64)
+        labels, merge = self.merge_supervoxels(sv)
         t2 = time.perf_counter()
         timings = dict(sv.timings)
         timings["merging"] = t2 - t1
         timings["total"] = t2 - t0
         self.last_timings = timings
-        info = SegmentationInfo(supervoxel_labels=sv.point_labels, n_supervoxels=k,
+        info = SegmentationInfo(supervoxel_labels=sv.point_labels, n_supervoxels=sv.centroid_xyz.shape[0],
                                 n_segments=merge.n_regions, timings=timings, vccs=sv, merge=merge)
         self.last_info = info
         return (labels, info) if return_info else labels
+
+    def merge_supervoxels(self, sv: VCCSResult) -> tuple[np.ndarray, MergeResult]:
+        """Stage 2 only, on the result of ``supervoxels`` (which need not come from this segmenter: one VCCS
+        run can be merged with several parameter sets): each point's segment (-1 = none) and the merge."""
+        merge = self.merger.merge(sv.voxel_labels, sv.grid.xyz, sv.grid.rgb, sv.centroid_xyz,
+                                  sv.centroid_normal, sv.adjacency)
+        if not sv.centroid_xyz.shape[0]:
+            return np.full(sv.point_labels.shape[0], -1, np.int64), merge
+        return np.append(merge.region_of, -1)[sv.point_labels], merge  # point label -1 -> -1
