@@ -31,12 +31,12 @@ from perception.pipeline import (
     process_frame,
     segment_surface,
 )
-from perception.segmentation import SupervoxelSegmenter
+from perception.segmentation import SupervoxelSegmenter, segmenter_preset
 
 __all__ = ["PerceptionObservation", "TUNED_SEGMENTER_PARAMS"]
 
 # Segmentation parameters chosen for this world (see scripts/reference_experiment.py).
-TUNED_SEGMENTER_PARAMS = {"seed_resolution": 0.2, "threshold": 0.1}
+TUNED_SEGMENTER_PARAMS = segmenter_preset("tuned")
 _DEFAULT_CONFIG = PipelineConfig(min_segment_points=2000, max_depth=4.0, mutual=True, size_component=True,
                                  normal_k=20, descriptor_leaf=0.01)
 _ID_MAX = np.iinfo(np.int64).max

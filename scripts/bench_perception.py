@@ -39,14 +39,15 @@ from perception.segmentation import (  # noqa: E402
     PlaneClusterSegmenter,
     RegionGrowingSegmenter,
     SupervoxelSegmenter,
+    segmenter_preset,
 )
 from perception.vfh import N_BINS, VFH_COMPONENTS, compute_vfh_batch  # noqa: E402
 
 THESIS_HZ = 0.402  # the thesis's PCL pipeline, best parameters, one 640x480 cloud (section 4.2)
-TUNED = {"seed_resolution": 0.2, "threshold": 0.1}  # as scripts/reference_experiment.py
+TUNED = segmenter_preset("tuned")
 # scripts/quality_protocol.py's choice for the merging with the thesis's supervoxels (seed 0.75): the one that
 # reaches PCL's LCCP on this frame (tests/test_segmentation_quality.py)
-EQUAL_TUNING_075 = {"threshold": 0.1, "rgb_color_space": True, "adapt_lambda": False}
+EQUAL_TUNING_075 = segmenter_preset("equal_tuning_seed_075")
 
 
 def _median_s(fn: Callable[[], object], repeats: int) -> float:

@@ -51,7 +51,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from perception.evaluation import hausdorff_score, reid_precision_recall, segmentation_metrics  # noqa: E402
 from perception.pipeline import FrameSegments, PipelineConfig, label_image, match_segments, process_frame  # noqa: E402
 from perception.plots import plot_distance_histogram, plot_matches, plot_segments, plot_vfh  # noqa: E402
-from perception.segmentation import SupervoxelSegmenter  # noqa: E402
+from perception.segmentation import SupervoxelSegmenter, segmenter_preset  # noqa: E402
 
 __all__ = ["Frame", "PRESETS", "render_env_frames", "synthetic_frames", "run_preset", "miss_reason", "main"]
 
@@ -59,7 +59,7 @@ __all__ = ["Frame", "PRESETS", "render_env_frames", "synthetic_frames", "run_pre
 # tuning-set figures; HELDOUT_POSES checks them on pairs not used for the choice): supervoxel seeds small
 # enough for single boxes and a stricter merge; segments of >= 2000 points within 4 m; VFH on a 1 cm grid
 # per segment with its size component (f4) on, which separates same-looking planes of different size.
-TUNED_SEGMENTER = {"seed_resolution": 0.2, "threshold": 0.1}
+TUNED_SEGMENTER = segmenter_preset("tuned")
 TUNED_PIPELINE = {"min_segment_points": 2000, "max_depth": 4.0, "mutual": True, "size_component": True,
                   "normal_k": 20, "descriptor_leaf": 0.01, "threshold": 100.0}
 # The same plus a position gate from wheel odometry: candidates are the stored segments whose centroid lies

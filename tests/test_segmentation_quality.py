@@ -36,7 +36,7 @@ import pytest
 
 from perception.evaluation import segmentation_metrics
 from perception.pointcloud import from_rgbd
-from perception.segmentation import SupervoxelSegmenter
+from perception.segmentation import SupervoxelSegmenter, segmenter_preset
 
 DATA = Path(__file__).parent / "data" / "seg_env_frame.npz"
 REFERENCE = Path(__file__).parent / "data" / "seg_reference_frame.npz"
@@ -54,12 +54,12 @@ REF_PCL_SV_WOV = 0.214069  # PCL's supervoxels alone there
 REF_OURS_WOV = 0.436018  # thesis defaults there (0.414572 with convexity)
 # Equal tuning (scripts/quality_protocol.py): each side's choice on the same 8 tuning frames, scored here.
 REF_PCL_LCCP_TUNED_WOV = 0.624408  # seed 0.25, concavity tolerance 20 deg, k-factor 1 (tuning mean 0.7141)
-EQUAL_TUNING = {"seed_resolution": 0.25, "threshold": 0.1, "convexity_criterion": True}  # ours (tuning mean 0.6924)
+EQUAL_TUNING = segmenter_preset("equal_tuning")  # ours (tuning mean 0.6924)
 REF_OURS_TUNED_WOV = 0.700596
 # The protocol's choice for ours at the thesis's seed 0.75 (all of Table 4.4 but the merging's threshold and
 # booleans): tuning mean 0.5587 against LCCP's best there, 0.5333 (tolerance 15, k-factor 1, no smoothness,
 # 0.538657 here: below its example defaults' REF_PCL_LCCP_WOV).
-EQUAL_TUNING_SEED_075 = {"threshold": 0.1, "rgb_color_space": True, "adapt_lambda": False}  # manual lambda 0.5
+EQUAL_TUNING_SEED_075 = segmenter_preset("equal_tuning_seed_075")  # threshold 0.1, RGB, manual lambda 0.5
 REF_OURS_TUNED_075_WOV = 0.591920
 
 

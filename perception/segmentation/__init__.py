@@ -4,6 +4,7 @@
 colours are uint8 RGB (0..255) or floats in [0, 1]. ``segment(..., return_info=True)`` also returns the
 supervoxel label of each point and per-stage timings (also kept in ``last_timings``). The baselines
 ``PlaneClusterSegmenter`` and ``RegionGrowingSegmenter`` share the ``segment(points, colors)`` call.
+``segmenter_preset(name)`` gives the named parameter sets (``PRESET_NAMES``) and says where each was chosen.
 """
 
 from __future__ import annotations
@@ -11,11 +12,13 @@ from __future__ import annotations
 from .baselines import PlaneClusterSegmenter, RegionGrowingSegmenter
 from .colour import ciede2000, rgb_to_lab
 from .merging import MergeResult, RegionMerger
+from .presets import PRESET_NAMES, segmenter_preset
 from .supervoxel_segmenter import SegmentationInfo, SupervoxelSegmenter
 from .vccs import VCCSResult, supervoxel_clustering
 
 __all__ = [
     "MergeResult",
+    "PRESET_NAMES",
     "PlaneClusterSegmenter",
     "RegionGrowingSegmenter",
     "RegionMerger",
@@ -24,5 +27,6 @@ __all__ = [
     "VCCSResult",
     "ciede2000",
     "rgb_to_lab",
+    "segmenter_preset",
     "supervoxel_clustering",
 ]
