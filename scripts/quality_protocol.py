@@ -16,7 +16,8 @@ is scored on the reference frame:
 * PCL 1.13 ``LCCPSegmentation``: concavity tolerance 5 / 10 / 15 / 20 / 30 deg x k-factor 0 / 1 x
   smoothness check off / on (``scripts/pcl/lccp_grid.cpp``).
 
-PCL is not a dependency. With ``--pcl-bin`` (the built ``lccp_grid``) the script writes each frame as a
+It also scores each of the 9 frames by the choice made on the other 8 (leave one out), for a view beyond
+the one frame. PCL is not a dependency. With ``--pcl-bin`` (the built ``lccp_grid``) the script writes each frame as a
 PCD and runs it once per frame and seed; its label files stay in ``--out``/pcl, so a later run needs no
 binary. Without PCL labels only our side is run. Results per frame and seed are cached in ``--out``/cache
 (a rerun resumes); ``summary.json`` and ``wov_by_seed.png`` are written atomically.
@@ -48,7 +49,7 @@ from perception.pcd import write_pcd  # noqa: E402
 from perception.pointcloud import PointCloud, from_rgbd  # noqa: E402
 from perception.segmentation import SupervoxelSegmenter  # noqa: E402
 
-__all__ = ["SEEDS", "OUR_GRID", "PCL_GRID", "our_scores", "pcl_scores", "choose", "main"]
+__all__ = ["SEEDS", "OUR_GRID", "PCL_GRID", "our_scores", "pcl_scores", "choose", "leave_one_out", "main"]
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "tests" / "data" / "seg_reference_frame.npz"
@@ -153,18 +154,28 @@ def pcl_scores(frame: dict[str, np.ndarray], name: str, seed: float, pcl_dir: Pa
     return scores
 
 
-def choose(table: dict[str, dict[float, dict[str, float]]], tuning: list[str]) -> dict:
-    """The seed and grid point of highest mean tuning WOv, its reference-frame WOv, and per-seed bests."""
+def choose(table: dict[str, dict[float, dict[str, float]]], tuning: list[str], evaluation: str = "ref") -> dict:
+    """The seed and grid point of highest mean tuning WOv, its WOv on the evaluation frame (``ref``), and
+    per-seed bests."""
     per_seed = {}
     for seed in SEEDS:
         keys = table[tuning[0]][seed]
         means = {k: float(np.mean([table[f][seed][k] for f in tuning])) for k in keys}
         k = max(means, key=means.get)
-        per_seed[seed] = {"params": k, "tuning_mean": means[k], "ref": table["ref"][seed][k]}
+        per_seed[seed] = {"params": k, "tuning_mean": means[k], "ref": table[evaluation][seed][k]}
     seed = max(per_seed, key=lambda s: per_seed[s]["tuning_mean"])
     best = per_seed[seed]
     return {"seed_resolution": seed, **best, "per_frame": {f: table[f][seed][best["params"]] for f in table},
             "per_seed": per_seed}
+
+
+def leave_one_out(ours: dict, pcl: dict) -> dict:
+    """Each frame (the tuning ones and the evaluation one) scored by both sides' choice on the other 8."""
+    out = {}
+    for held in ours:
+        rest = [f for f in ours if f != held]
+        out[held] = {"ours": choose(ours, rest, held)["ref"], "pcl": choose(pcl, rest, held)["ref"]}
+    return out
 
 
 def _read_cache(path: Path) -> dict:
@@ -251,10 +262,17 @@ def main(argv: list[str] | None = None) -> dict:
     for name, c in chosen.items():
         x = c["per_seed"][SEEDS[-1]]
         print(f"  {name:<30} {x['params']}: tuning mean {x['tuning_mean']:.4f}, reference frame {x['ref']:.4f}")
+    loo = None
+    if pcl is not None:
+        loo = leave_one_out(ours, pcl)
+        wins = sum(v["ours"] >= v["pcl"] for v in loo.values())
+        print(f"leave one out (each of the {len(loo)} frames scored by the choice on the others): ours >= LCCP on "
+              f"{wins}/{len(loo)}, mean WOv ours {np.mean([v['ours'] for v in loo.values()]):.4f}, LCCP "
+              f"{np.mean([v['pcl'] for v in loo.values()]):.4f}")
     summary = {"command": " ".join(sys.argv), "depth_noise": noise, "tuning_frames": tuning, "seeds": list(SEEDS),
                "chosen": {k: {**v, "per_seed": {str(s): x for s, x in v["per_seed"].items()}}
                           for k, v in chosen.items()},
-               "seconds": time.perf_counter() - t0}
+               "leave_one_out": loo, "seconds": time.perf_counter() - t0}
     write_json(args.out / "summary.json", summary)
     _plot(args.out / "wov_by_seed.png", chosen)
     print(f"wrote {args.out / 'summary.json'} and {args.out / 'wov_by_seed.png'}")

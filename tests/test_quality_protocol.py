@@ -56,3 +56,12 @@ def test_our_grid_scores_equal_the_segmenter_with_those_parameters() -> None:
     for p in (qp.OUR_GRID[0], qp.OUR_GRID[-1], qp.OUR_GRID[17]):
         labels = SupervoxelSegmenter(**qp.segmenter_params(0.3, p)).segment(frame["points"], frame["colors"])
         assert scores[qp.our_key(p)] == segmentation_metrics(frame["gt"], labels).wov
+
+
+def test_leave_one_out_scores_each_frame_by_the_choice_on_the_others() -> None:
+    per_frame = {"a": {"x": 0.9, "y": 0.1}, "b": {"x": 0.7, "y": 0.3}, "c": {"x": 0.0, "y": 1.0}}
+    ours = {f: {s: dict(v) for s in qp.SEEDS} for f, v in per_frame.items()}
+    pcl = {f: {s: {"x": 0.5, "y": 0.4} for s in qp.SEEDS} for f in per_frame}
+    loo = qp.leave_one_out(ours, pcl)
+    # a: chosen on b and c (x 0.35, y 0.65) -> y; with a itself among them it would be x
+    assert loo == {"a": {"ours": 0.1, "pcl": 0.5}, "b": {"ours": 0.3, "pcl": 0.5}, "c": {"ours": 0.0, "pcl": 0.5}}
