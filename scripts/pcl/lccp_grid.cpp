@@ -5,7 +5,8 @@
 //   g++ -O2 -std=c++17 lccp_grid.cpp -o lccp_grid -I/usr/include/pcl-1.13 -I/usr/include/eigen3 \
 //     -lpcl_segmentation -lpcl_io -lpcl_common -lpcl_octree -lpcl_kdtree -lpcl_search -lpcl_features -lpcl_filters
 // Run: lccp_grid in.pcd out_prefix seed_resolution
-// Writes one label per input point, one per line: out_prefix_sv.txt (supervoxels, 0 = none) and
+// Writes one label per input point, one per line (LCCP's label numbers may differ between runs, its segments do
+// not): out_prefix_sv.txt (supervoxels, 0 = none) and
 // out_prefix_c<tolerance>_k<k-factor>_s<smoothness>.txt (LCCP, relabelled supervoxel cloud) for concavity
 // tolerance 5/10/15/20/30 deg, k-factor 0/1, smoothness check off/on. Supervoxels: voxel 0.015 m, colour
 // 0.2, spatial 0.4, normal 1.0, no single-camera transform (the thesis's values). LCCP otherwise as PCL's
@@ -14,16 +15,22 @@
 #include <pcl/segmentation/lccp_segmentation.h>
 #include <pcl/segmentation/supervoxel_clustering.h>
 
+#include <cstdio>
 #include <fstream>
 #include <iostream>
 #include <string>
 
 using PointT = pcl::PointXYZRGBA;
 
+// Written to path.tmp and renamed, so that an interrupted run leaves no partial file for a rerun to trust.
 static void write_labels(const std::string& path, const pcl::PointCloud<pcl::PointXYZL>& cloud) {
-  std::ofstream out(path);
-  for (const auto& p : cloud.points) out << p.label << "\n";
-  if (!out) throw std::runtime_error("cannot write " + path);
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp);
+    for (const auto& p : cloud.points) out << p.label << "\n";
+    if (!out) throw std::runtime_error("cannot write " + tmp);
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) throw std::runtime_error("cannot rename " + tmp);
 }
 
 int main(int argc, char** argv) {
