@@ -26,11 +26,29 @@ if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
 stamp=.venv/.lt_env_installed
+pip_opts=(-q --retries 10)
+# pip install, tried up to 4 times: a download cut off mid-way starts again (finished wheels come from the cache).
+pip_install() {
+  local attempt
+  for attempt in 1 2 3 4; do
+    if .venv/bin/python -m pip install "${pip_opts[@]}" "$@"; then
+      return 0
+    fi
+    echo "[setup] pip install $* failed (attempt $attempt of 4)" >&2
+    [ "$attempt" -lt 4 ] && sleep $((attempt * 15))
+  done
+  echo "[setup] error: could not install $* (network?); rerun scripts/setup_env.sh to resume" >&2
+  return 1
+}
 if [ ! -f "$stamp" ] || [ setup.cfg -nt "$stamp" ]; then
   echo "[setup] installing packages into .venv (first run takes a few minutes)"
-  .venv/bin/python -m pip install -q --upgrade pip
+  pip_install --upgrade pip
+  # Large wheels (open3d ~400 MB) over a flaky link: let pip resume a cut download many times.
+  if .venv/bin/python -m pip install --help 2>/dev/null | grep -q -- '--resume-retries'; then
+    pip_opts+=(--resume-retries 30)
+  fi
   # The CPU build of torch first, so stable-baselines3 does not pull a multi-GB CUDA build.
-  .venv/bin/python -m pip install -q torch==2.13.0
-  .venv/bin/python -m pip install -q -e ".[dev]"
+  pip_install torch==2.13.0
+  pip_install -e ".[dev]"
   touch "$stamp"
 fi
