@@ -43,7 +43,7 @@ pip_install() {
 if [ ! -f "$stamp" ] || [ setup.cfg -nt "$stamp" ]; then
   echo "[setup] installing packages into .venv (first run takes a few minutes)"
   pip_install --upgrade pip
-  # Large wheels (open3d ~400 MB) over a flaky link: let pip resume a cut download many times.
+  # Large wheels (torch, open3d) over a flaky link: let pip resume a cut download many times.
   if .venv/bin/python -m pip install --help 2>/dev/null | grep -q -- '--resume-retries'; then
     pip_opts+=(--resume-retries 30)
   fi
