@@ -251,6 +251,61 @@ def test_expansion_equals_pcl_loop_on_random_clouds(clumps: int, seed: int, seed
         np.testing.assert_array_equal(a, b)
 
 
+def _seeds_brute_force(xyz: np.ndarray, voxel_res: float, seed_res: float) -> np.ndarray:
+    """PCL's ``selectInitialSupervoxelSeeds`` over all voxels: per occupied seed cell (depth-first order) the
+    voxel nearest its centre (ties: the lower index), kept if more than min_points voxels lie within half
+    a seed cell of it."""
+    from perception.segmentation.vccs import _seed_octree_min
+    from perception.segmentation.voxel_grid import _morton
+
+    sres, vres = float(np.float32(seed_res)), float(np.float32(voxel_res))
+    mn = _seed_octree_min(np.ascontiguousarray(xyz, np.float64), sres)
+    p = xyz.astype(np.float32).astype(np.float64)
+    cells = sorted(map(tuple, np.unique(((p - mn) / sres).astype(np.int64), axis=0)), key=lambda k: _morton(*k))
+    radius = np.float32(0.5) * np.float32(sres)
+    min_points = np.float32(0.05) * radius * radius * np.float32(3.1415926536) / np.float32(vres * vres)
+    seeds = []
+    for k in cells:
+        c = ((np.array(k) + 0.5) * sres + mn).astype(np.float32).astype(np.float64)
+        d = (p[:, 0] - c[0]) ** 2 + (p[:, 1] - c[1]) ** 2 + (p[:, 2] - c[2]) ** 2
+        best = int(np.flatnonzero(d == d.min())[0])
+        d = (p[:, 0] - p[best, 0]) ** 2 + (p[:, 1] - p[best, 1]) ** 2 + (p[:, 2] - p[best, 2]) ** 2
+        if np.count_nonzero(d <= float(radius) ** 2) > min_points:
+            seeds.append(best)
+    return np.array(seeds, np.int64)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 6), st.integers(0, 2**31 - 1), st.floats(0.03, 0.5), st.floats(0.0, 0.03))
+def test_seeds_equal_a_search_over_all_voxels(clumps: int, seed: int, seed_res: float, noise: float) -> None:
+    """The seed kernel (cells and their neighbours only, the radius count stopped once it passes
+    min_points) picks the seeds a search over every voxel picks, on random clumps and seed sizes."""
+    from perception.segmentation.vccs import select_seeds
+
+    rng = np.random.default_rng(seed)
+    parts = []
+    for _ in range(clumps):
+        c = rng.uniform(-0.5, 0.5, 3) + [0.0, 0.0, 2.0]
+        u, v = rng.normal(size=3), rng.normal(size=3)
+        ab = rng.uniform(-0.3, 0.3, size=(int(rng.integers(50, 1500)), 2))
+        parts.append(c + ab[:, :1] * u + ab[:, 1:] * v + rng.normal(0.0, noise + 1e-9, (len(ab), 3)))
+    pts = np.concatenate(parts)
+    g = voxelize(pts, np.zeros(pts.shape, np.float32), 0.01)
+    expected = _seeds_brute_force(g.xyz, 0.01, seed_res)
+    np.testing.assert_array_equal(select_seeds(g.xyz, 0.01, seed_res), expected)
+
+
+def test_seeds_equal_a_search_over_all_voxels_on_a_frame(boxes) -> None:
+    pts, cols, _ = boxes
+    g = voxelize(pts, cols.astype(np.float32), 0.015)
+    from perception.segmentation.vccs import select_seeds
+
+    for seed_res in (0.05, 0.1, 0.3):
+        expected = _seeds_brute_force(g.xyz, 0.015, seed_res)
+        assert len(expected) > 3
+        np.testing.assert_array_equal(select_seeds(g.xyz, 0.015, seed_res), expected)
+
+
 @pytest.mark.parametrize(("noise", "seed_res", "seed"), [(0.0, 0.15, 5), (0.02, 0.1, 1), (0.02, 0.3, 5)])
 def test_adjacency_from_target_lists_equals_voxel_pairs(noise: float, seed_res: float, seed: int) -> None:
     """The supervoxel adjacency read off the expansion's target lists equals the one from every pair of

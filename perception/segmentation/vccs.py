@@ -30,6 +30,10 @@ from .voxel_grid import VoxelGrid, _morton, _radix_sort_pairs, compute_voxel_nor
 __all__ = ["VCCSResult", "expand_supervoxels", "select_seeds", "supervoxel_clustering"]
 
 _CELL_MARGIN = 1e-5  # m, seed cells: bound on key and float32 centre rounding in the pruning tests
+_COUNT_CHUNK = 64  # voxels counted between the seed count's early-exit tests
+# the 27 cell offsets, (0, 0, 0) first
+_OWN_FIRST = np.array(sorted(((dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)),
+                             key=lambda o: o != (0, 0, 0)), np.int64)
 
 
 @dataclass
@@ -164,33 +168,37 @@ def _seed_kernel(xyz, mort, order, mn, sres, radius, min_points):
                         d = (pc[0, r] - c0) ** 2 + (pc[1, r] - c1) ** 2 + (pc[2, r] - c2) ** 2
                         if d < best_d or (d == best_d and order[r] < best):
                             best, best_d = order[r], d
-        # voxels within radius of the seed voxel (the ball spans the seed's cell and its neighbours)
+        # voxels within radius of the seed voxel (the ball spans the seed's cell and its neighbours), the
+        # seed's own cell first; only whether they exceed min_points matters, so the count stops there
         kp = (_seed_key(xyz, best, mn, sres, 0), _seed_key(xyz, best, mn, sres, 1),
               _seed_key(xyz, best, mn, sres, 2))
         b0, b1, b2 = _f32(xyz[best, 0]), _f32(xyz[best, 1]), _f32(xyz[best, 2])
         cnt = 0
-        for dx in range(-1, 2):
-            for dy in range(-1, 2):
-                for dz in range(-1, 2):
-                    kx, ky, kz = kp[0] + dx, kp[1] + dy, kp[2] + dz
-                    if kx < 0 or ky < 0 or kz < 0:
-                        continue
-                    gap = 0.0  # distance from the seed voxel to the cell's box
-                    for a, ka, pa in ((0, kx, b0), (1, ky, b1), (2, kz, b2)):
-                        lo = mn[a] + ka * sres
-                        if pa < lo:
-                            gap += (lo - pa) ** 2
-                        elif pa > lo + sres:
-                            gap += (pa - lo - sres) ** 2
-                    if np.sqrt(gap) > radius + _CELL_MARGIN:
-                        continue
-                    code = _morton(kx, ky, kz)
-                    j = np.searchsorted(cell_codes, code)
-                    if j >= nc or cell_codes[j] != code:
-                        continue
-                    for r in range(cell_ptr[j], cell_ptr[j + 1]):
-                        d = (pc[0, r] - b0) ** 2 + (pc[1, r] - b1) ** 2 + (pc[2, r] - b2) ** 2
-                        cnt += d <= r2
+        for e in range(27):
+            if cnt > min_points:
+                break
+            kx, ky, kz = kp[0] + _OWN_FIRST[e, 0], kp[1] + _OWN_FIRST[e, 1], kp[2] + _OWN_FIRST[e, 2]
+            if kx < 0 or ky < 0 or kz < 0:
+                continue
+            gap = 0.0  # distance from the seed voxel to the cell's box
+            for a, ka, pa in ((0, kx, b0), (1, ky, b1), (2, kz, b2)):
+                lo = mn[a] + ka * sres
+                if pa < lo:
+                    gap += (lo - pa) ** 2
+                elif pa > lo + sres:
+                    gap += (pa - lo - sres) ** 2
+            if np.sqrt(gap) > radius + _CELL_MARGIN:
+                continue
+            code = _morton(kx, ky, kz)
+            j = np.searchsorted(cell_codes, code)
+            if j >= nc or cell_codes[j] != code:
+                continue
+            for r0 in range(cell_ptr[j], cell_ptr[j + 1], _COUNT_CHUNK):  # chunks: the count vectorises
+                for r in range(r0, min(r0 + _COUNT_CHUNK, cell_ptr[j + 1])):
+                    d = (pc[0, r] - b0) ** 2 + (pc[1, r] - b1) ** 2 + (pc[2, r] - b2) ** 2
+                    cnt += d <= r2
+                if cnt > min_points:
+                    break
         if cnt > min_points:
             seeds[ns] = best
             ns += 1
