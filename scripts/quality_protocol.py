@@ -255,7 +255,8 @@ def main(argv: list[str] | None = None) -> dict:
         wins = ""
         if pcl is not None:
             other = next(v for k, v in chosen.items() if k != name)
-            wins = f", above the other on {sum(c['per_frame'][f] > other['per_frame'][f] for f in tuning)}/8"
+            above = sum(c["per_frame"][f] > other["per_frame"][f] for f in tuning)
+            wins = f", above the other on {above}/{len(tuning)}"
         print(f"  {name:<30} seed {c['seed_resolution']:.2f} {c['params']}: tuning mean {c['tuning_mean']:.4f}"
               f"{wins}, reference frame {c['ref']:.4f}")
     print(f"with the seed held at the thesis's {SEEDS[-1]}:")
