@@ -223,6 +223,18 @@ def test_expansion_shortcuts_are_exact(noise: float, seed_res: float, seed: int)
         assert (fast[2] >= 0).any() or seed == 2  # a duplicated seed (zombie) still in a helper's leaves
 
 
+def _random_clumps(rng: np.random.Generator, clumps: int, noise: float, max_points: int) -> np.ndarray:
+    """Points of ``clumps`` random planar patches (50 to ``max_points`` points each, ``noise`` m thick)
+    about 2 m in front of the camera."""
+    parts = []
+    for _ in range(clumps):
+        c = rng.uniform(-0.5, 0.5, 3) + [0.0, 0.0, 2.0]
+        u, v = rng.normal(size=3), rng.normal(size=3)
+        ab = rng.uniform(-0.3, 0.3, size=(int(rng.integers(50, max_points)), 2))
+        parts.append(c + ab[:, :1] * u + ab[:, 1:] * v + rng.normal(0.0, noise + 1e-9, (len(ab), 3)))
+    return np.concatenate(parts)
+
+
 @settings(max_examples=30, deadline=None)
 @given(st.integers(1, 6), st.integers(0, 2**31 - 1), st.floats(0.05, 0.4), st.floats(0.0, 0.03),
        st.sampled_from([(0.2, 0.4, 1.0), (0.0, 1.0, 0.0), (1.0, 0.1, 0.3)]))
@@ -234,13 +246,7 @@ def test_expansion_equals_pcl_loop_on_random_clouds(clumps: int, seed: int, seed
     from perception.segmentation.vccs import expand_supervoxels, select_seeds
 
     rng = np.random.default_rng(seed)
-    parts = []
-    for _ in range(clumps):
-        c = rng.uniform(-0.5, 0.5, 3) + [0.0, 0.0, 2.0]
-        u, v = rng.normal(size=3), rng.normal(size=3)
-        ab = rng.uniform(-0.3, 0.3, size=(int(rng.integers(50, 800)), 2))
-        parts.append(c + ab[:, :1] * u + ab[:, 1:] * v + rng.normal(0.0, noise + 1e-9, (len(ab), 3)))
-    pts = np.concatenate(parts)
+    pts = _random_clumps(rng, clumps, noise, 800)
     cols = rng.integers(0, 256, size=(len(pts), 3)).astype(np.float32)
     g = voxelize(pts, cols, 0.02)
     normals = compute_voxel_normals(g)
@@ -282,14 +288,7 @@ def test_seeds_equal_a_search_over_all_voxels(clumps: int, seed: int, seed_res: 
     min_points) picks the seeds a search over every voxel picks, on random clumps and seed sizes."""
     from perception.segmentation.vccs import select_seeds
 
-    rng = np.random.default_rng(seed)
-    parts = []
-    for _ in range(clumps):
-        c = rng.uniform(-0.5, 0.5, 3) + [0.0, 0.0, 2.0]
-        u, v = rng.normal(size=3), rng.normal(size=3)
-        ab = rng.uniform(-0.3, 0.3, size=(int(rng.integers(50, 1500)), 2))
-        parts.append(c + ab[:, :1] * u + ab[:, 1:] * v + rng.normal(0.0, noise + 1e-9, (len(ab), 3)))
-    pts = np.concatenate(parts)
+    pts = _random_clumps(np.random.default_rng(seed), clumps, noise, 1500)
     g = voxelize(pts, np.zeros(pts.shape, np.float32), 0.01)
     expected = _seeds_brute_force(g.xyz, 0.01, seed_res)
     np.testing.assert_array_equal(select_seeds(g.xyz, 0.01, seed_res), expected)
