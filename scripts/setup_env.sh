@@ -47,8 +47,9 @@ if [ ! -f "$stamp" ] || [ setup.cfg -nt "$stamp" ]; then
   if .venv/bin/python -m pip install --help 2>/dev/null | grep -q -- '--resume-retries'; then
     pip_opts+=(--resume-retries 30)
   fi
-  # A venv made before setup.cfg asked for open3d-cpu holds the CUDA build: same module, so it goes first.
-  if [ "$(uname -s)" = Linux ] && .venv/bin/python -m pip show open3d >/dev/null 2>&1; then
+  # A venv made before setup.cfg asked for open3d-cpu (x86-64 Linux) holds the CUDA build: same module, so
+  # it goes first.
+  if [ "$(uname -s)-$(uname -m)" = Linux-x86_64 ] && .venv/bin/python -m pip show open3d >/dev/null 2>&1; then
     .venv/bin/python -m pip uninstall -y -q open3d
   fi
   # The CPU build of torch first, so stable-baselines3 does not pull a multi-GB CUDA build.
