@@ -10,7 +10,8 @@ dependency) built against Debian's libpcl-dev 1.13:
 0.2, spatial 0.4, normal 1.0, ``extract`` + ``getSupervoxelAdjacency``; then ``pcl::LCCPSegmentation`` with
 the defaults of PCL's ``pcl_example_lccp_segmentation``: concavity tolerance 10 deg, sanity check off,
 ``setSmoothnessCheck(true, 0.015, 0.75, 0.1)``, k-factor 0, min segment size 0; labels from
-``getLabeledCloud`` and ``relabelCloud``.
+``getLabeledCloud`` and ``relabelCloud``. pcl_sv_labels_seed025: the same program's supervoxels at seed 0.25
+(``scripts/pcl/lccp_grid.cpp``, 1090 supervoxels).
 
 ``data/seg_reference_frame.npz``: the benchmarks' noisy reference frame (``scripts/bench_perception.py``'s
 ``out/bench_reference_frame.npz``: reference_experiment's first stored view, top camera, ``reset(seed=0)``, the
@@ -43,24 +44,29 @@ REFERENCE = Path(__file__).parent / "data" / "seg_reference_frame.npz"
 
 PCL_LCCP_WOV = 0.610930  # weighted overlap of PCL SV + LCCP on this frame (program above)
 PCL_SV_WOV = 0.134743  # PCL's supervoxels alone
-OURS_WOV = 0.609048  # measured with the thesis defaults, booleans (0, 0, 1, 0)
-OURS_CONVEX_WOV = 0.609178  # booleans (0, 1, 1, 0)
-OURS_PCA_WOV = 0.609048  # defaults with supervoxel_normals="pca"
-NOISY_WOV = 0.572636  # defaults on the noisy variant (PCL SV + LCCP: 0.548643 there)
-NOISY_PCA_WOV = 0.612988  # supervoxel_normals="pca" on the noisy variant
-NOISY_PCA_CONVEX_WOV = 0.640595  # booleans (0, 1, 1, 0) with "pca" on the noisy variant
+# Measured figures (regression guards). Eleventh session: PCL's float32 voxel means and NaN normals on exact
+# lines (supervoxels closer to PCL's: 0.9970 -> 0.9994 of this frame's points) moved them: defaults 0.609048 ->
+# 0.609013, convexity 0.609178 -> 0.609142, "pca" 0.609048 -> 0.604523, noisy 0.572636 -> 0.572642, noisy "pca"
+# 0.612988 -> 0.612994, noisy "pca" + convexity 0.640595 -> 0.640593; reference frame 0.436018 -> 0.435983,
+# equal tuning 0.700596 -> 0.700638, equal tuning at seed 0.75 0.591920 -> 0.591957.
+OURS_WOV = 0.609013  # measured with the thesis defaults, booleans (0, 0, 1, 0)
+OURS_CONVEX_WOV = 0.609142  # booleans (0, 1, 1, 0)
+OURS_PCA_WOV = 0.604523  # defaults with supervoxel_normals="pca"
+NOISY_WOV = 0.572642  # defaults on the noisy variant (PCL SV + LCCP: 0.548643 there)
+NOISY_PCA_WOV = 0.612994  # supervoxel_normals="pca" on the noisy variant
+NOISY_PCA_CONVEX_WOV = 0.640593  # booleans (0, 1, 1, 0) with "pca" on the noisy variant
 REF_PCL_LCCP_WOV = 0.538893  # PCL SV + LCCP on the reference frame
 REF_PCL_SV_WOV = 0.214069  # PCL's supervoxels alone there
-REF_OURS_WOV = 0.436018  # thesis defaults there (0.414572 with convexity)
+REF_OURS_WOV = 0.435983  # thesis defaults there (0.414546 with convexity)
 # Equal tuning (scripts/quality_protocol.py): each side's choice on the same 8 tuning frames, scored here.
 REF_PCL_LCCP_TUNED_WOV = 0.624408  # seed 0.25, concavity tolerance 20 deg, k-factor 1 (tuning mean 0.7141)
 EQUAL_TUNING = segmenter_preset("equal_tuning")  # ours (tuning mean 0.6924)
-REF_OURS_TUNED_WOV = 0.700596
+REF_OURS_TUNED_WOV = 0.700638
 # The protocol's choice for ours at the thesis's seed 0.75 (all of Table 4.4 but the merging's threshold and
 # booleans): tuning mean 0.5587 against LCCP's best there, 0.5333 (tolerance 15, k-factor 1, no smoothness,
 # 0.538657 here: below its example defaults' REF_PCL_LCCP_WOV).
 EQUAL_TUNING_SEED_075 = segmenter_preset("equal_tuning_seed_075")  # threshold 0.1, RGB, manual lambda 0.5
-REF_OURS_TUNED_075_WOV = 0.591920
+REF_OURS_TUNED_075_WOV = 0.591957
 
 
 def _cloud(f: np.lib.npyio.NpzFile, depth_m: np.ndarray) -> dict[str, np.ndarray]:
@@ -76,6 +82,7 @@ def frame() -> dict[str, np.ndarray]:
     out = _cloud(f, f["depth_mm"].astype(np.float64) / 1000.0)
     u, v = out["pixels"][:, 0], out["pixels"][:, 1]
     out["pcl_sv"] = f["pcl_sv_labels"][v, u].astype(np.int64)
+    out["pcl_sv_seed025"] = f["pcl_sv_labels_seed025"][v, u].astype(np.int64)
     out["pcl_lccp"] = f["pcl_lccp_labels"][v, u].astype(np.int64)
     return out
 
@@ -110,8 +117,18 @@ def test_supervoxels_match_pcl_on_the_env_frame(frame) -> None:
     sv = info.supervoxel_labels
     ours = np.where(sv >= 0, info.vccs.pcl_labels[np.maximum(sv, 0)], 0)
     assert info.n_supervoxels == len(np.unique(frame["pcl_sv"][frame["pcl_sv"] > 0]))
-    assert np.mean(ours == frame["pcl_sv"]) >= 0.996  # measured 0.9970 (0.9872 before NaN-normal fix)
+    assert np.mean(ours == frame["pcl_sv"]) >= 0.999  # measured 0.99938 (0.9970 with float64 means)
     assert segmentation_metrics(frame["gt"], sv).wov >= PCL_SV_WOV
+
+
+def test_supervoxels_match_pcl_at_seed_025_on_the_env_frame(frame) -> None:
+    """Smaller seeds reach more one-voxel-thick rows of equal depth: PCL's float32 voxel means and its NaN
+    normals on exact lines decide which of them the supervoxels can grow into."""
+    info = SupervoxelSegmenter(seed_resolution=0.25).segment(frame["points"], frame["colors"], return_info=True)[1]
+    sv = info.supervoxel_labels
+    ours = np.where(sv >= 0, info.vccs.pcl_labels[np.maximum(sv, 0)], 0)
+    assert info.vccs.n_seeds == 1094  # PCL's seeds, in PCL's order (its labels are the seeds' ranks + 1)
+    assert np.mean(ours == frame["pcl_sv_seed025"]) >= 0.998  # measured 0.99837 (0.9820 with float64 means)
 
 
 @pytest.mark.parametrize(("kw", "measured"), [({}, OURS_WOV), ({"convexity_criterion": True}, OURS_CONVEX_WOV),
@@ -135,9 +152,8 @@ def test_pca_supervoxel_normals_hold_up_under_depth_noise(noisy_frame) -> None:
     assert wov(supervoxel_normals="pca", convexity_criterion=True) >= NOISY_PCA_CONVEX_WOV - 1e-6
 
 
-@pytest.mark.xfail(strict=True, reason="goal not reached: WOv 0.6090 (defaults; also with supervoxel_normals='pca') "
-                                       "/ 0.6092 (convexity) vs PCL SV+LCCP 0.6109 on this frame; strict: remove "
-                                       "this mark once it passes")
+@pytest.mark.xfail(strict=True, reason="goal not reached: WOv 0.6090 (defaults) / 0.6091 (convexity) vs PCL SV+LCCP "
+                                       "0.6109 on this frame; strict: remove this mark once it passes")
 def test_merging_reaches_pcl_lccp(frame) -> None:
     best = max(segmentation_metrics(frame["gt"], SupervoxelSegmenter(**kw).segment(
         frame["points"], frame["colors"])).wov for kw in ({}, {"convexity_criterion": True}))
@@ -151,11 +167,11 @@ def test_reference_frame_pcl_labels_and_supervoxels(reference_frame) -> None:
     labels, info = SupervoxelSegmenter().segment(f["points"], f["colors"], return_info=True)
     sv = info.supervoxel_labels
     ours = np.where(sv >= 0, info.vccs.pcl_labels[np.maximum(sv, 0)], 0)
-    assert np.mean(ours == f["pcl_sv"]) >= 0.9995  # measured 0.99968
+    assert np.mean(ours == f["pcl_sv"]) >= 0.9996  # measured 0.99970 (0.99968 with float64 means)
     assert segmentation_metrics(f["gt"], labels).wov >= REF_OURS_WOV - 1e-6  # regression guard
 
 
-@pytest.mark.xfail(strict=True, reason="not reached with the thesis's merging values: WOv 0.4360 (defaults) / 0.4146 "
+@pytest.mark.xfail(strict=True, reason="not reached with the thesis's merging values: WOv 0.4360 (defaults) / 0.4145 "
                                        "(convexity) vs PCL SV+LCCP 0.5389 on the noisy reference frame (the floor: IoU "
                                        "0.725 vs 0.866); reached under equal tuning (tests below); strict: remove this "
                                        "mark once it passes")

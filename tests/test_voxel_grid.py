@@ -1,6 +1,6 @@
 """voxelize's adjacency against a brute-force 27-neighbourhood, on the dense column table and on both
-hash-table fallbacks (a wide x-y extent, far-apart voxels in the columns); voxel normals against PCA of
-the explicit index lists."""
+hash-table fallbacks (a wide x-y extent, far-apart voxels in the columns); voxel means against PCL's
+float32 arithmetic; voxel normals against PCA of the explicit index lists, and NaN on exact lines."""
 
 from __future__ import annotations
 
@@ -95,5 +95,57 @@ def test_point_sort_and_hash_agree(name: str, monkeypatch) -> None:
     ok = grids[0].point_voxel >= 0
     assert ok.sum() == np.isfinite(pts).all(1).sum()
     r = grids[0].point_voxel[ok][0]
-    np.testing.assert_array_equal(grids[0].rgb[r], cols[grids[0].point_voxel == r].astype(np.float64).mean(0))
-    assert grids[0].counts[r] == (grids[0].point_voxel == r).sum()
+    in_r = grids[0].point_voxel == r
+    np.testing.assert_array_equal(grids[0].rgb[r], cols[in_r].sum(0).astype(np.float32) / np.float32(in_r.sum()))
+    assert grids[0].counts[r] == in_r.sum()
+
+
+def _pcl_means(pts32: np.ndarray, cols: np.ndarray, point_voxel: np.ndarray, nv: int) -> np.ndarray:
+    """PCL's voxel centroid and colour: float32 sums in input order, divided by the float32 count."""
+    sums = np.zeros((nv, 6), np.float32)
+    feats = np.concatenate([pts32, cols.astype(np.float32)], 1)
+    for i in np.flatnonzero(point_voxel >= 0):  # one point at a time: float32 round-off in PCL's order
+        sums[point_voxel[i]] += feats[i]
+    return sums / np.bincount(point_voxel[point_voxel >= 0], minlength=nv).astype(np.float32)[:, None]
+
+
+@pytest.mark.parametrize("ratio", [-1.0, 2.0])
+def test_means_are_pcls_float32_sums(ratio: float, monkeypatch) -> None:
+    """The adjacency container's addPoint / computeData: the same bits as PCL's voxel centroids, on both
+    paths (point sort and hash)."""
+    import perception.segmentation.voxel_grid as vg
+
+    monkeypatch.setattr(vg, "_RUNS_PER_POINT", ratio)
+    rng = np.random.default_rng(6)
+    pts = (rng.normal(size=(6000, 3)) * 0.03 + [0.3, -0.2, 2.7]).astype(np.float32)  # ~10 points a voxel
+    cols = rng.integers(0, 256, size=(len(pts), 3)).astype(np.uint8)
+    g = voxelize(pts, cols, 0.01)
+    want = _pcl_means(pts, cols, g.point_voxel, len(g.xyz))
+    np.testing.assert_array_equal(g.xyz, want[:, :3].astype(np.float64))
+    np.testing.assert_array_equal(g.rgb, want[:, 3:].astype(np.float64))
+    assert not np.array_equal(g.xyz, np.stack([pts[g.point_voxel == r].astype(np.float64).mean(0)
+                                               for r in range(len(g.xyz))]))  # float64 means differ
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_exact_lines_get_nan_normals(axis: int) -> None:
+    """Voxels whose neighbours and neighbours' neighbours share two coordinates to the bit (a row of
+    equal-depth pixels): PCL's covariance has two zero rows there and eigen33 gives NaN, so VCCS never
+    reaches them; a line that is off by a little anywhere in the 2-ring keeps finite normals."""
+    t = np.arange(12) * 0.01 + 0.005
+    line = np.zeros((12, 3), np.float32)
+    line[:, axis] = t
+    line[:, [a for a in range(3) if a != axis]] = np.float32(1.2345)
+    bent = line.copy()
+    bent[6, (axis + 1) % 3] += np.float32(0.002)  # still in the same voxel row
+    plane = np.stack(np.meshgrid(t, t, indexing="ij"), -1).reshape(-1, 2)
+    sheet = np.insert(plane, axis, 0.6, axis=1).astype(np.float32)  # far from the lines: other voxels
+    pts = np.concatenate([line, bent + np.float32(0.5) * (np.arange(3) != axis), sheet])
+    g = voxelize(pts, np.zeros((len(pts), 3), np.uint8), 0.01)
+    n = compute_voxel_normals(g)
+    on_line = g.point_voxel[:12]
+    assert np.isnan(n[on_line]).all()
+    bent_ids = g.point_voxel[12:24]
+    assert np.isfinite(n[bent_ids[4:9]]).all()  # the bent voxel (6) is in their 2-rings
+    assert np.isnan(n[bent_ids[:4]]).all() and np.isnan(n[bent_ids[9:]]).all()  # not in these
+    assert np.isfinite(n[g.point_voxel[24:]]).all()

@@ -5,15 +5,16 @@ voxel normals of ``SupervoxelClustering::computeVoxelData`` (PCL 1.13).
   centred on it; key = trunc((p - min) / resolution); leaves in depth-first (Morton, x major) order,
   found by a stable radix sort of the points by code (noisy depth: short runs of consecutive points in
   one voxel), or else by hashing each run's voxel and sorting the voxels; voxel xyz / rgb = mean of its
-  points (summed in input order either way);
+  points as PCL computes it (float32 sums in input order, divided by the float32 count: the same bits);
 - adjacency: the 27 keys around a voxel, itself included (self first, then per forward offset the voxel
   behind and the one ahead), looked up in a dense table over each occupied (x, y) column's kz range, or
   in a hash table of the keys where that table would be large (a sparse grid);
 - normal: PCA (PCL ``eigen33``: closed-form smallest eigenvalue, eigenvector from row cross products)
   over the voxel, its neighbours and their neighbours with repeats, flipped towards the viewpoint;
-  NaN only where PCL's float32 ``eigen33`` gives NaN: fewer than 3 voxels or all three row cross
-  products exactly zero (an exact line); a nearly degenerate neighbourhood keeps a finite normal, as in
-  PCL, so that the supervoxels can grow through it.
+  NaN where PCL's float32 ``eigen33`` gives NaN: fewer than 3 voxels, all three row cross products
+  exactly zero, or an exact line (all the voxels share two coordinates: PCL's covariance then has two
+  zero rows, while float64 sums about voxel 0 leave round-off there); a nearly degenerate neighbourhood
+  keeps a finite normal, as in PCL, so that the supervoxels can grow through it.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ class VoxelGrid:
     counts: np.ndarray  # (V,) int64 points per voxel
     nbr_ptr: np.ndarray  # (V + 1,) CSR pointers of the 27-neighbourhood (self included)
     nbr_idx: np.ndarray  # CSR neighbour indices (int32)
+    single_camera_transform: bool = False  # keys from (x/z, y/z, log z) instead of xyz
 
 
 # --------------------------------------------------------------------------------------------------
@@ -221,7 +223,7 @@ def _grid_means(first, rank_id, pts, cols):
     in rank order; ``first`` (voxel id per point) is overwritten with the voxel rank and returned."""
     nv = rank_id.shape[0]
     n = first.shape[0]
-    sums = np.zeros((nv, 6))
+    sums = np.zeros((nv, 6), np.float32)  # PCL's float32 sums and division (see _sorted_voxels)
     cnt = np.zeros(nv, np.int64)
     for i in range(n):
         v = first[i]
@@ -236,9 +238,10 @@ def _grid_means(first, rank_id, pts, cols):
     for v in range(nv):
         r = rank_id[v]
         counts[r] = cnt[v]
+        k = np.float32(cnt[v])
         for d in range(3):
-            xyz[r, d] = sums[v, d] / cnt[v]
-            rgb[r, d] = sums[v, 3 + d] / cnt[v]
+            xyz[r, d] = sums[v, d] / k
+            rgb[r, d] = sums[v, 3 + d] / k
     for i in range(n):
         if first[i] >= 0:
             first[i] = rank_id[first[i]]
@@ -357,8 +360,10 @@ _RUNS_PER_POINT = 0.8  # above this many runs per point voxelize sorts the point
 @nb.njit(cache=True, error_model="numpy")
 def _sorted_voxels(codes, order, g, origin, res, pts, cols, n):
     """Voxels from the points sorted by code (stably, so each voxel's points in input order; ``order``: the
-    points' indices): keys, means (summed in point order), counts and each point's voxel rank (-1 for
-    invalid points)."""
+    points' indices): keys, means, counts and each point's voxel rank (-1 for invalid points). The means
+    are PCL's to the bit: float32 sums in point order divided by the float32 count (its adjacency
+    container's ``addPoint`` / ``computeData``), which decides, e.g., whether a row of voxels is an exact
+    line (a NaN normal)."""
     m = codes.shape[0]
     nv = 0
     last = np.int64(-1)
@@ -381,7 +386,7 @@ def _sorted_voxels(codes, order, g, origin, res, pts, cols, n):
         keys[r, 0] = np.int64((g[i, 0] - o0) / res)
         keys[r, 1] = np.int64((g[i, 1] - o1) / res)
         keys[r, 2] = np.int64((g[i, 2] - o2) / res)
-        s0 = s1 = s2 = s3 = s4 = s5 = 0.0
+        s0 = s1 = s2 = s3 = s4 = s5 = np.float32(0.0)
         k = 0
         while t < m and codes[t] == c:
             i = np.uint32(order[t])
@@ -399,8 +404,9 @@ def _sorted_voxels(codes, order, g, origin, res, pts, cols, n):
             k += 1
             t += 1
         counts[r] = k
-        xyz[r, 0], xyz[r, 1], xyz[r, 2] = s0 / k, s1 / k, s2 / k
-        rgb[r, 0], rgb[r, 1], rgb[r, 2] = s3 / k, s4 / k, s5 / k
+        k32 = np.float32(k)
+        xyz[r, 0], xyz[r, 1], xyz[r, 2] = s0 / k32, s1 / k32, s2 / k32
+        rgb[r, 0], rgb[r, 1], rgb[r, 2] = s3 / k32, s4 / k32, s5 / k32
     return keys, xyz, rgb, counts, point_voxel
 
 
@@ -530,7 +536,7 @@ def voxelize(
     if not valid.any():
         e3 = np.zeros((0, 3))
         return VoxelGrid(e3, e3.copy(), np.zeros((0, 3), np.int64), np.full(n, -1, np.int64),
-                         np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32))
+                         np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32), single_camera_transform)
     origin = _octree_min(lo, hi, res)
     dims = np.floor((hi - origin) / res).astype(np.int64) + 1
     if dims.max() >= (1 << 21) or np.prod(dims.astype(float) + 2) >= 2.0**62:
@@ -563,7 +569,7 @@ def voxelize(
     else:
         hash_keys, hash_vals = _rank_hash(keys, ny, nz)
     ptr, idx = _grid_csr(keys, ny, nz, colmap, cols, tab, hash_keys, hash_vals)
-    return VoxelGrid(xyz, rgb, keys, point_voxel, cnt, ptr, idx)
+    return VoxelGrid(xyz, rgb, keys, point_voxel, cnt, ptr, idx, single_camera_transform)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -715,6 +721,40 @@ def _neighbour_moments(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, nsum: 
     return nsum
 
 
+@nb.njit(cache=True, inline="always")
+def _line_bits(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, v) -> int:
+    """Bit a set when every neighbour of v has v's two coordinates other than a, to the bit (bit 0: y and
+    z equal, 1: x and z, 2: x and y)."""
+    vx, vy, vz = xyz[v, 0], xyz[v, 1], xyz[v, 2]
+    f = 7
+    for j in range(ptr[v], ptr[v + 1]):
+        n = idx[j]
+        ex, ey, ez = xyz[n, 0] == vx, xyz[n, 1] == vy, xyz[n, 2] == vz
+        f &= (1 if ey and ez else 0) | (2 if ex and ez else 0) | (4 if ex and ey else 0)
+    return f
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _exact_lines_nan(xyz: np.ndarray, ptr: np.ndarray, idx: np.ndarray, max_nbrs: np.uint64,
+                     normals: np.ndarray) -> None:
+    """NaN normals on exact lines: the voxel, its neighbours and theirs share two coordinates to the bit.
+    PCL's float32 covariance, shifted by the voxel itself, then has two zero rows and eigen33 gives NaN;
+    float64 sums about voxel 0 leave round-off there, and a finite normal would make the voxel reachable.
+    A voxel with more than ``max_nbrs`` neighbours (self included) is on no such line: on the plain grid
+    equal coordinates mean equal keys, so a line's voxels have at most 3."""
+    for v in range(xyz.shape[0]):
+        if ptr[v + 1] - ptr[v] > max_nbrs:
+            continue
+        f = _line_bits(xyz, ptr, idx, v)
+        for j in range(ptr[v], ptr[v + 1]):
+            if not f:
+                break
+            n = idx[j]
+            f = f & _line_bits(xyz, ptr, idx, n) if ptr[n + 1] - ptr[n] <= max_nbrs else 0
+        if f:
+            normals[v, 0] = normals[v, 1] = normals[v, 2] = np.nan
+
+
 _BLOCK = 64  # voxels per stage of the normals loop
 
 
@@ -775,6 +815,9 @@ def compute_voxel_normals(grid: VoxelGrid, viewpoint: np.ndarray | None = None, 
     normals = np.empty((len(grid.xyz), 3))
     # the CSR viewed unsigned: no negative-index wrap in the neighbour loops
     c = np.ascontiguousarray
-    _normals_kernel(c(grid.xyz, np.float64), c(grid.nbr_ptr, np.int64).view(np.uint64),
-                    c(grid.nbr_idx, np.int32).view(np.uint32), vp, nsum, normals)
+    xyz, ptr, idx = c(grid.xyz, np.float64), c(grid.nbr_ptr, np.int64).view(np.uint64), c(grid.nbr_idx, np.int32).view(
+        np.uint32)
+    _normals_kernel(xyz, ptr, idx, vp, nsum, normals)
+    # with the transform, equal real coordinates need not share keys: every voxel is checked for a line
+    _exact_lines_nan(xyz, ptr, idx, np.uint64(27 if grid.single_camera_transform else 3), normals)
     return normals
