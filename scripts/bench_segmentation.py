@@ -10,6 +10,11 @@ the env's default D435 depth noise on) cut at 4 m as in bench_perception; it is 
 in ``--cache`` (needs the env to render).
 ``--frames`` picks frames by key: shelf, env, noisy (default all).
 
+``--pcl-bin PATH``: PCL 1.13's ``SupervoxelClustering`` (``scripts/pcl/sv_time.cpp``, built against Debian's
+libpcl-dev; PCL is not a dependency) is timed on each frame's cloud with the thesis's supervoxel parameters,
+once before each of our timed runs of the configurations with those parameters (thesis defaults, seed 0.25),
+and the speed-up over it is printed: the issue's speed goal is stated against PCL's time on this machine.
+
 ``--baseline DIR``: a copy of ``perception/segmentation`` (e.g. ``cp -r perception/segmentation
 /tmp/seg_before``) whose ``SupervoxelSegmenter`` is timed in the same run, interleaved with the current
 one, for a before/after comparison per stage (a copy that another script imported under another module
@@ -20,15 +25,19 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import subprocess
 import sys
+import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from perception.evaluation import segmentation_metrics
-from perception.pointcloud import from_rgbd
+from perception.pcd import write_pcd
+from perception.pointcloud import PointCloud, from_rgbd
 from perception.segmentation import PlaneClusterSegmenter, RegionGrowingSegmenter, SupervoxelSegmenter
 from perception.segmentation.synthetic import shelf_scene
 
@@ -88,13 +97,37 @@ def frames(seed: int, which: list[str], cache: Path) -> dict[str, tuple[np.ndarr
     return out
 
 
-def time_segmenters(segs: dict[str, object], pts, cols, repeats: int):
-    """Interleaved timing: per segmenter the median wall / cpu time, stage medians and the labels."""
+def pcl_cloud_file(pts: np.ndarray, cols: np.ndarray, folder: Path) -> Path:
+    """The frame's finite points as a PCD for PCL (which skips non-finite points itself)."""
+    ok = np.isfinite(pts).all(axis=1)
+    c = np.asarray(cols)[ok]
+    if c.dtype != np.uint8:
+        c = np.clip(np.rint(c * 255.0 if c.max(initial=0) <= 1 else c), 0, 255).astype(np.uint8)
+    path = folder / f"frame_{len(list(folder.iterdir()))}.pcd"
+    write_pcd(path, PointCloud(pts[ok].astype(np.float64), c, np.zeros((int(ok.sum()), 2), np.int32)))
+    return path
+
+
+def pcl_supervoxel_run(runs: list, pcl_bin: Path, pcd: Path, seed_resolution: float) -> None:
+    """One timed PCL SupervoxelClustering run: (ms, supervoxels) appended to ``runs``."""
+    cmd = [str(pcl_bin), str(pcd), repr(float(seed_resolution)), "1"]
+    run = subprocess.run(cmd, capture_output=True, text=True)
+    if run.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({run.returncode}): {run.stderr.strip()}")
+    ms, n = run.stdout.split()[:2]
+    runs.append((float(ms), int(n)))
+
+
+def time_segmenters(segs: dict[str, object], pts, cols, repeats: int, before_each=None):
+    """Interleaved timing: per segmenter the median wall / cpu time, stage medians and the labels;
+    ``before_each()`` (if given) runs before each repeat, e.g. a baseline timed in the same run."""
     labels = {name: seg.segment(pts, cols) for name, seg in segs.items()}  # compile / warm up
     walls = {name: [] for name in segs}
     cpus = {name: [] for name in segs}
     stages = {name: [] for name in segs}
     for _ in range(repeats):
+        if before_each is not None:
+            before_each()
         for name, seg in segs.items():
             w0, c0 = time.perf_counter(), time.process_time()
             labels[name] = seg.segment(pts, cols)
@@ -114,8 +147,13 @@ def main() -> None:
     ap.add_argument("--frames", nargs="+", choices=["shelf", "env", "noisy"], default=["shelf", "env", "noisy"])
     ap.add_argument("--cache", type=Path, default=Path("out/bench_reference_frame.npz"),
                     help="noisy reference frame (written by bench_perception / rendered here if missing)")
+    ap.add_argument("--pcl-bin", type=Path, default=None,
+                    help="built scripts/pcl/sv_time.cpp: PCL's SupervoxelClustering timed in the same run")
     args = ap.parse_args()
+    if args.pcl_bin is not None and not args.pcl_bin.is_file():
+        raise SystemExit(f"--pcl-bin {args.pcl_bin}: no such file (build scripts/pcl/sv_time.cpp)")
     base_mod = load_baseline(args.baseline) if args.baseline else None
+    tmp = tempfile.TemporaryDirectory(prefix="bench_pcl_")
     for fname, (pts, cols, gt) in frames(args.seed, args.frames, args.cache).items():
         print(f"\n=== {fname}: {int(np.isfinite(pts[:, 0]).sum())} points, {len(np.unique(gt[gt >= 0]))} objects")
         configs = {
@@ -126,11 +164,16 @@ def main() -> None:
                 "seed_resolution": 0.25, "rgb_color_space": True, "adapt_lambda": False, "equalization": True},
         }
         medians = {}
+        pcd = pcl_cloud_file(pts, cols, Path(tmp.name)) if args.pcl_bin is not None else None
         for name, kw in configs.items():
             segs = {"now": SupervoxelSegmenter(**kw)}
             if base_mod is not None:
                 segs["baseline"] = base_mod.SupervoxelSegmenter(**kw)
-            res = time_segmenters(segs, pts, cols, args.repeats)
+            pcl_runs: list[tuple[float, int]] = []
+            with_pcl = pcd is not None and set(kw) <= {"seed_resolution"}  # PCL's side: the thesis's VCCS values
+            seed_res = kw.get("seed_resolution", SupervoxelSegmenter().seed_resolution)
+            pcl_first = partial(pcl_supervoxel_run, pcl_runs, args.pcl_bin, pcd, seed_res) if with_pcl else None
+            res = time_segmenters(segs, pts, cols, args.repeats, before_each=pcl_first)
             wall, cpu, stages, labels = res["now"]
             medians[name] = wall
             ov, sep, nbox = overlap(labels, gt)
@@ -150,6 +193,13 @@ def main() -> None:
             if base_mod is not None:
                 same = float(np.mean(res["baseline"][3] == labels))
                 print(f"    labels equal to the baseline's on {same:.4f} of the points")
+            if pcl_runs:
+                pcl_ms = np.array([r[0] for r in pcl_runs])
+                pcl_med = float(np.median(pcl_ms))
+                print(f"    PCL 1.13 SupervoxelClustering (same run, before each of ours): median {pcl_med:.0f} ms "
+                      f"(range {pcl_ms.min():.0f}-{pcl_ms.max():.0f}), {pcl_runs[0][1]} supervoxels (ours "
+                      f"{int(segs['now'].last_info.n_supervoxels)}); ours incl. merging {pcl_med / (wall * 1e3):.1f}x "
+                      f"faster; at PCL's 1.3 s of the issue that would be {1.3e3 / pcl_med * wall * 1e3:.0f} ms")
         for name, seg in (("baseline plane+cluster", PlaneClusterSegmenter(rng=np.random.default_rng(args.seed))),
                           ("baseline region growing", RegionGrowingSegmenter())):
             wall, cpu, _, labels = time_segmenters({name: seg}, pts, cols, args.repeats)[name]
