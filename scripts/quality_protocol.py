@@ -20,7 +20,9 @@ It also scores each of the 9 frames by the choice made on the other 8 (leave one
 the one frame. PCL is not a dependency. With ``--pcl-bin`` (the built ``lccp_grid``) the script writes each frame as a
 PCD and runs it once per frame and seed; its label files stay in ``--out``/pcl, so a later run needs no
 binary. Without PCL labels only our side is run. Results per frame and seed are cached in ``--out``/cache
-(a rerun resumes); ``summary.json`` and ``wov_by_seed.png`` are written atomically.
+(a rerun resumes), each side's with a fingerprint of the code that made it (ours: ``perception/segmentation``
+and ``perception/evaluation.py``; PCL's: the scoring), so that a change of the code recomputes them;
+``summary.json`` and ``wov_by_seed.png`` are written atomically.
 
 Usage::
 
@@ -31,6 +33,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import hashlib
 import itertools
 import json
 import subprocess
@@ -61,6 +64,20 @@ OUR_GRID = tuple({"threshold": t, "rgb_color_space": r, "convexity_criterion": c
 PCL_GRID = tuple({"concavity_tolerance": t, "k_factor": k, "smoothness_check": s}
                  for t, k, s in itertools.product((5, 10, 15, 20, 30), (0, 1), (0, 1)))
 MAX_DEPTH = 4.0
+
+
+def code_fingerprint(*paths: Path) -> str:
+    """sha256 of the Python sources under ``paths`` (files or folders), in path order."""
+    h = hashlib.sha256()
+    for path in paths:
+        for f in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
+            name = f.relative_to(path).as_posix() if path.is_dir() else f.name
+            h.update(name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+OUR_CODE = (ROOT / "perception" / "segmentation", ROOT / "perception" / "evaluation.py")
+PCL_CODE = (ROOT / "perception" / "evaluation.py",)
 
 
 def our_key(p: dict) -> str:
@@ -230,20 +247,22 @@ def main(argv: list[str] | None = None) -> dict:
     (args.out / "pcl").mkdir(parents=True, exist_ok=True)
     ours: dict[str, dict[float, dict[str, float]]] = {f: {} for f in frames}
     pcl: dict[str, dict[float, dict[str, float]]] | None = {f: {} for f in frames}
+    our_code, pcl_code = code_fingerprint(*OUR_CODE), code_fingerprint(*PCL_CODE)
     for name, seed in tqdm(list(itertools.product(frames, SEEDS)), desc="frames x seeds"):
         cached = args.out / "cache" / f"{name}_{seed}.json"
         entry = _read_cache(cached)
-        if set(entry.get("ours", ())) != {our_key(p) for p in OUR_GRID}:  # absent, or of another grid
-            entry["ours"] = our_scores(frames[name], seed)
+        # recomputed when absent, of another grid or made by other code
+        if set(entry.get("ours", ())) != {our_key(p) for p in OUR_GRID} or entry.get("ours_code") != our_code:
+            entry["ours"], entry["ours_code"] = our_scores(frames[name], seed), our_code
             write_json(cached, entry)
         ours[name][seed] = entry["ours"]
         if pcl is not None:
-            if set(entry.get("pcl", ())) != {pcl_key(p) for p in PCL_GRID}:
+            if set(entry.get("pcl", ())) != {pcl_key(p) for p in PCL_GRID} or entry.get("pcl_code") != pcl_code:
                 got = pcl_scores(frames[name], name, seed, args.out / "pcl", args.pcl_bin)
                 if got is None:
                     pcl = None
                     continue
-                entry["pcl"] = got
+                entry["pcl"], entry["pcl_code"] = got, pcl_code
                 write_json(cached, entry)
             pcl[name][seed] = entry["pcl"]
     tuning = [f for f in frames if f != "ref"]

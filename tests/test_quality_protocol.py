@@ -65,3 +65,21 @@ def test_leave_one_out_scores_each_frame_by_the_choice_on_the_others() -> None:
     loo = qp.leave_one_out(ours, pcl)
     # a: chosen on b and c (x 0.35, y 0.65) -> y; with a itself among them it would be x
     assert loo == {"a": {"ours": 0.1, "pcl": 0.5}, "b": {"ours": 0.3, "pcl": 0.5}, "c": {"ours": 0.0, "pcl": 0.5}}
+
+
+def test_code_fingerprint_follows_the_sources(tmp_path: Path) -> None:
+    """Cached scores carry the fingerprint of the code that made them: any edit of a source changes it."""
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "a.py").write_text("x = 1\n")
+    (pkg / "sub" / "b.py").write_text("y = 2\n")
+    (pkg / "notes.txt").write_text("not code")
+    single = tmp_path / "c.py"
+    single.write_text("z = 3\n")
+    first = qp.code_fingerprint(pkg, single)
+    assert first == qp.code_fingerprint(pkg, single)
+    (pkg / "notes.txt").write_text("still not code")
+    assert qp.code_fingerprint(pkg, single) == first
+    (pkg / "sub" / "b.py").write_text("y = 3\n")
+    assert qp.code_fingerprint(pkg, single) != first
+    assert qp.code_fingerprint(*qp.OUR_CODE) != qp.code_fingerprint(*qp.PCL_CODE)
