@@ -13,7 +13,8 @@ in ``--cache`` (needs the env to render).
 ``--pcl-bin PATH``: PCL 1.13's ``SupervoxelClustering`` (``scripts/pcl/sv_time.cpp``, built against Debian's
 libpcl-dev; PCL is not a dependency) is timed on each frame's cloud with the thesis's supervoxel parameters,
 once before each of our timed runs of the configurations with those parameters (thesis defaults, seed 0.25),
-and the speed-up over it is printed: the issue's speed goal is stated against PCL's time on this machine.
+and the speed-up over it is printed: the issue's speed goal is stated against PCL's time on this machine
+(which moves with the machine's phase, by up to 3x on the noise-free frame: quote the ratio with the times).
 
 ``--baseline DIR``: a copy of ``perception/segmentation`` (e.g. ``cp -r perception/segmentation
 /tmp/seg_before``) whose ``SupervoxelSegmenter`` is timed in the same run, interleaved with the current
@@ -199,7 +200,7 @@ def main() -> None:
                 print(f"    PCL 1.13 SupervoxelClustering (same run, before each of ours): median {pcl_med:.0f} ms "
                       f"(range {pcl_ms.min():.0f}-{pcl_ms.max():.0f}), {pcl_runs[0][1]} supervoxels (ours "
                       f"{int(segs['now'].last_info.n_supervoxels)}); ours incl. merging {pcl_med / (wall * 1e3):.1f}x "
-                      f"faster; at PCL's 1.3 s of the issue that would be {1.3e3 / pcl_med * wall * 1e3:.0f} ms")
+                      "faster")
         for name, seg in (("baseline plane+cluster", PlaneClusterSegmenter(rng=np.random.default_rng(args.seed))),
                           ("baseline region growing", RegionGrowingSegmenter())):
             wall, cpu, _, labels = time_segmenters({name: seg}, pts, cols, args.repeats)[name]
