@@ -26,6 +26,7 @@ from typing import Protocol
 import numpy as np
 from scipy.spatial import cKDTree
 
+from perception.label_stats import cell_means, compact_labels, segment_stats
 from perception.matching import DEFAULT_THRESHOLD, VFHIndex, chi_square
 from perception.pointcloud import PointCloud, from_rgbd
 from perception.segment_normals import search_cell, segment_normals
@@ -144,20 +145,6 @@ def frame_to_cloud(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray,
     return from_rgbd(rgb, depth, K, min_depth=cfg.min_depth, max_depth=cfg.max_depth)
 
 
-def _compact_labels(labels: np.ndarray, min_points: int) -> np.ndarray:
-    """Relabel to 0..M-1 (ascending old label); segments smaller than ``min_points`` -> -1."""
-    out = np.full(labels.shape[0], -1, np.int64)
-    ok = labels >= 0
-    if not ok.any():
-        return out
-    uniq, inv, cnt = np.unique(labels[ok], return_inverse=True, return_counts=True)
-    keep = cnt >= min_points
-    new = np.full(uniq.size, -1, np.int64)
-    new[keep] = np.arange(int(keep.sum()))
-    out[ok] = new[inv]
-    return out
-
-
 def segment_cloud(cloud: PointCloud, segmenter: Segmenter, min_segment_points: int = 1) -> np.ndarray:
     """Segment ``cloud`` and return labels 0..M-1 per point; segments below ``min_segment_points`` get -1."""
     if not hasattr(segmenter, "segment"):
@@ -167,25 +154,7 @@ def segment_cloud(cloud: PointCloud, segmenter: Segmenter, min_segment_points: i
     labels = np.asarray(segmenter.segment(cloud.points, cloud.colors))
     if labels.shape != (len(cloud),) or labels.dtype.kind not in "iu":
         raise ValueError(f"segmenter returned labels of {labels.dtype} {labels.shape}, need int ({len(cloud)},)")
-    return _compact_labels(labels.astype(np.int64), int(min_segment_points))
-
-
-def _segment_voxels(points: np.ndarray, labels: np.ndarray, leaf: float) -> tuple[np.ndarray, np.ndarray]:
-    """Centroids of the occupied (segment, voxel) cells: points of one segment only share a cell."""
-    ok = labels >= 0
-    pts, lab = points[ok], labels[ok]
-    if leaf <= 0 or pts.shape[0] == 0:
-        return pts, lab
-    cell = np.floor(pts / leaf).astype(np.int64)
-    cell -= cell.min(axis=0)
-    span = cell.max(axis=0) + 1
-    key = ((lab * span[2] + cell[:, 2]) * span[1] + cell[:, 1]) * span[0] + cell[:, 0]
-    uniq, inv = np.unique(key, return_inverse=True)
-    cnt = np.bincount(inv, minlength=uniq.size).astype(np.float64)
-    cen = np.stack([np.bincount(inv, pts[:, i], uniq.size) for i in range(3)], axis=1) / cnt[:, None]
-    seg = np.zeros(uniq.size, np.int64)
-    seg[inv] = lab
-    return cen, seg
+    return compact_labels(labels.astype(np.int64), int(min_segment_points))
 
 
 def describe_segments(cloud: PointCloud, labels: np.ndarray, config: PipelineConfig | None = None
@@ -199,20 +168,10 @@ def describe_segments(cloud: PointCloud, labels: np.ndarray, config: PipelineCon
     lab = np.asarray(labels)
     if lab.shape != (len(cloud),) or lab.dtype.kind not in "iu":
         raise ValueError(f"labels must be integer of shape ({len(cloud)},), got {lab.dtype} {lab.shape}")
-    lab = lab.astype(np.int64)
-    finite = np.all(np.isfinite(cloud.points), axis=1)
-    lab = np.where(finite, lab, -1)
-    ids = np.unique(lab[lab >= 0])
+    ids, rows, sizes, cen = segment_stats(cloud.points, lab)
     if ids.size == 0:
-        return ids, np.zeros((0, N_BINS), np.float32), np.zeros(0, np.int64), np.zeros((0, 3))
-    dense = np.full(int(ids.max()) + 1, -1, np.int64)
-    dense[ids] = np.arange(ids.size)
-    on = lab >= 0
-    idx = dense[lab[on]]
-    sizes = np.bincount(idx, minlength=ids.size).astype(np.int64)
-    cen = np.stack([np.bincount(idx, cloud.points[on, i], ids.size) for i in range(3)], axis=1)
-    cen /= sizes[:, None]
-    pts, seg = _segment_voxels(cloud.points, np.where(on, dense[np.maximum(lab, 0)], -1), cfg.descriptor_leaf)
+        return ids, np.zeros((0, N_BINS), np.float32), sizes, cen
+    pts, seg = cell_means(cloud.points, rows, cfg.descriptor_leaf)
     nrm = segment_normals(pts, seg, cfg.normal_k, search_cell(cfg.descriptor_leaf, cfg.normal_k))
     desc, got = compute_vfh_batch(pts, nrm, seg, np.zeros(3), size_component=bool(cfg.size_component))
     out = np.zeros((ids.size, N_BINS), np.float32)
@@ -246,7 +205,7 @@ def segment_surface(frame: FrameSegments, leaf: float = 0.05) -> tuple[np.ndarra
     row = np.searchsorted(frame.segment_ids, lab)
     ok = (lab >= 0) & np.all(np.isfinite(pts), axis=1) & (row < len(frame))
     ok[ok] &= frame.segment_ids[row[ok]] == lab[ok]
-    return _segment_voxels(pts, np.where(ok, row, -1), lf)
+    return cell_means(pts, np.where(ok, row, -1), lf)
 
 
 def surface_overlap(query: tuple[np.ndarray, np.ndarray], n_query: int, stored: tuple[np.ndarray, np.ndarray],

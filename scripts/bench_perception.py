@@ -158,10 +158,10 @@ def numpy_vfh(pts: np.ndarray, nrm: np.ndarray, vp: np.ndarray) -> np.ndarray:
 
 def bench_vfh(cloud, labels: np.ndarray, cfg: PipelineConfig, repeats: int, rng: np.random.Generator) -> None:
     """VFH per segment: the frame's segments (with normals) and random 1000-point segments."""
-    from perception.pipeline import _segment_voxels
+    from perception.label_stats import cell_means
     from perception.segment_normals import search_cell, segment_normals
 
-    pts, seg = _segment_voxels(cloud.points, labels, cfg.descriptor_leaf)
+    pts, seg = cell_means(cloud.points, labels, cfg.descriptor_leaf)
     nrm = segment_normals(pts, seg, cfg.normal_k, search_cell(cfg.descriptor_leaf, cfg.normal_k))
     m = int(np.unique(seg).size)
     p32, n32, vp = pts.astype(np.float32), nrm.astype(np.float32), np.zeros(3, np.float32)

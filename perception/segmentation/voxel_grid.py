@@ -251,7 +251,8 @@ def _grid_means(first, rank_id, pts, cols):
 @nb.njit(cache=True, error_model="numpy")
 def _radix_sort_pairs(keys: np.ndarray, vals: np.ndarray, nbits: int):
     """Keys below 2**nbits (non-negative int64) sorted by stable LSD radix passes, with their values
-    (non-negative int32); keys of up to 32 bits travel packed with their value in one word."""
+    (non-negative int32); keys of up to 31 bits travel packed with their value in one word (a 32nd bit
+    would be the word's sign)."""
     n = keys.shape[0]
     npass = max(1, (nbits + 10) // 11)
     width = (nbits + npass - 1) // npass
@@ -264,7 +265,7 @@ def _radix_sort_pairs(keys: np.ndarray, vals: np.ndarray, nbits: int):
     for p in range(npass):
         for d in range(nb_):
             hist[p, d + 1] += hist[p, d]
-    if nbits <= 32:
+    if nbits <= 31:
         a = np.empty(n, np.int64)
         b = np.empty(n, np.int64)
         h = hist[0]

@@ -1,0 +1,204 @@
+"""Per-label reductions over a cloud, compiled: relabelling, segment sizes and centroids, and the means of
+each segment's voxel cells (the points its descriptor is computed on).
+
+Each gives the numbers of its numpy form (``np.unique`` + ``np.bincount``) to the bit: sums run in point
+order in float64, as ``bincount`` adds its weights, and cells come out in ascending key order. The numpy
+sorts cost ~15-55 ms a D435 frame here; these single passes a few ms. Labels far above the point count
+(sparse ids) take the numpy path, which needs no table as large as the largest label.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from perception.segmentation.prefetch import prefetch
+from perception.segmentation.voxel_grid import _radix_sort_pairs
+
+__all__ = ["cell_means", "compact_labels", "segment_stats"]
+
+_AHEAD = 8  # points ahead whose coordinates are prefetched in the gathers
+
+
+def _dense_ok(labels: np.ndarray) -> bool:
+    """Whether a table indexed by label is small enough (largest label within a few times the count)."""
+    return labels.size > 0 and int(labels.max()) < 4 * labels.size + 1024
+
+
+@nb.njit(cache=True)
+def _compact(labels, min_points, n_table):  # pragma: no cover - compiled
+    cnt = np.zeros(n_table, np.int64)
+    for i in range(labels.shape[0]):
+        if labels[i] >= 0:
+            cnt[labels[i]] += 1
+    new = np.full(n_table, -1, np.int64)
+    m = 0
+    for c in range(n_table):
+        if cnt[c] > 0 and cnt[c] >= min_points:
+            new[c] = m
+            m += 1
+    out = np.full(labels.shape[0], -1, np.int64)
+    for i in range(labels.shape[0]):
+        if labels[i] >= 0:
+            out[i] = new[labels[i]]
+    return out
+
+
+def compact_labels(labels: np.ndarray, min_points: int) -> np.ndarray:
+    """Labels relabelled 0..M-1 in ascending order of the old ones; labels < 0 and segments with fewer than
+    ``min_points`` points -> -1."""
+    lab = np.ascontiguousarray(labels, np.int64)
+    if _dense_ok(lab):
+        return _compact(lab, int(min_points), int(lab.max()) + 1) if lab.max() >= 0 else np.full(lab.size, -1)
+    out = np.full(lab.shape[0], -1, np.int64)
+    ok = lab >= 0
+    if not ok.any():
+        return out
+    uniq, inv, cnt = np.unique(lab[ok], return_inverse=True, return_counts=True)
+    keep = cnt >= min_points
+    new = np.full(uniq.size, -1, np.int64)
+    new[keep] = np.arange(int(keep.sum()))
+    out[ok] = new[inv]
+    return out
+
+
+@nb.njit(cache=True)
+def _stats(points, labels, n_table):  # pragma: no cover - compiled
+    n = labels.shape[0]
+    row = np.full(n_table, -1, np.int64)
+    clean = np.full(n, -1, np.int64)
+    for i in range(n):
+        c = labels[i]
+        if c >= 0 and np.isfinite(points[i, 0]) and np.isfinite(points[i, 1]) and np.isfinite(points[i, 2]):
+            row[c] = 0
+            clean[i] = c
+    m = 0
+    for c in range(n_table):
+        if row[c] == 0:
+            row[c] = m
+            m += 1
+    ids = np.empty(m, np.int64)
+    for c in range(n_table):
+        if row[c] >= 0:
+            ids[row[c]] = c
+    sizes = np.zeros(m, np.int64)
+    cen = np.zeros((m, 3))
+    for i in range(n):
+        if clean[i] >= 0:
+            r = row[clean[i]]
+            clean[i] = r
+            sizes[r] += 1
+            for a in range(3):
+                cen[r, a] += points[i, a]
+    for r in range(m):
+        for a in range(3):
+            cen[r, a] /= np.float64(sizes[r])
+    return ids, clean, sizes, cen
+
+
+def segment_stats(points: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per segment (labels >= 0 at finite points): ``(ids ascending, row of each point (-1: none), sizes,
+    centroids (M, 3))``."""
+    pts = np.ascontiguousarray(points, np.float64)
+    lab = np.ascontiguousarray(labels, np.int64)
+    if _dense_ok(lab) and lab.max() >= 0:
+        return _stats(pts, lab, int(lab.max()) + 1)
+    lab = np.where(np.all(np.isfinite(pts), axis=1), lab, -1)
+    ids = np.unique(lab[lab >= 0])
+    if ids.size == 0:
+        return ids, np.full(lab.size, -1, np.int64), np.zeros(0, np.int64), np.zeros((0, 3))
+    rows = np.searchsorted(ids, lab)
+    on = lab >= 0
+    clean = np.where(on, rows, -1)
+    sizes = np.bincount(clean[on], minlength=ids.size).astype(np.int64)
+    cen = np.stack([np.bincount(clean[on], pts[on, a], ids.size) for a in range(3)], axis=1)
+    return ids, clean, sizes, cen / sizes[:, None]
+
+
+@nb.njit(cache=True)
+def _cells(points, labels, leaf):  # pragma: no cover - compiled
+    """Each labelled point's cell (floor(p / leaf)), the cells' range and the largest label."""
+    n = labels.shape[0]
+    cell = np.empty((n, 3), np.int64)
+    lo = np.full(3, np.iinfo(np.int64).max)
+    hi = np.full(3, np.iinfo(np.int64).min)
+    top = np.int64(-1)
+    for i in range(n):
+        if labels[i] >= 0:
+            top = max(top, labels[i])
+            for a in range(3):
+                c = np.int64(np.floor(points[i, a] / leaf))
+                cell[i, a] = c
+                lo[a] = min(lo[a], c)
+                hi[a] = max(hi[a], c)
+    return cell, lo, hi, top
+
+
+@nb.njit(cache=True)
+def _cell_codes(cell, labels, lo, span):  # pragma: no cover - compiled
+    """The labelled points' (label, cell z, y, x) keys as one code each, and the points' indices."""
+    codes = np.empty(labels.shape[0], np.int64)
+    sel = np.empty(labels.shape[0], np.int32)
+    m = 0
+    for i in range(labels.shape[0]):
+        if labels[i] >= 0:
+            codes[m] = (((labels[i] * span[2] + cell[i, 2] - lo[2]) * span[1] + cell[i, 1] - lo[1]) * span[0]
+                        + cell[i, 0] - lo[0])
+            sel[m] = i
+            m += 1
+    return codes[:m], sel[:m]
+
+
+@nb.njit(cache=True)
+def _run_means(codes, order, points, labels):  # pragma: no cover - compiled
+    """Means and labels of the runs of equal codes (sorted stably: each run's points in input order)."""
+    nv = 0
+    last = np.int64(-1)
+    for t in range(codes.shape[0]):
+        nv += codes[t] != last
+        last = codes[t]
+    cen = np.empty((nv, 3))
+    seg = np.empty(nv, np.int64)
+    r = -1
+    t = 0
+    while t < codes.shape[0]:
+        c = codes[t]
+        r += 1
+        seg[r] = labels[order[t]]
+        s0 = s1 = s2 = 0.0
+        k = 0
+        while t < codes.shape[0] and codes[t] == c:
+            i = np.uint32(order[t])  # unsigned: no negative-index wrap in the loads
+            prefetch(points, np.uint32(order[min(t + _AHEAD, codes.shape[0] - 1)]))
+            s0 += points[i, 0]
+            s1 += points[i, 1]
+            s2 += points[i, 2]
+            k += 1
+            t += 1
+        cen[r, 0], cen[r, 1], cen[r, 2] = s0 / np.float64(k), s1 / np.float64(k), s2 / np.float64(k)
+    return cen, seg
+
+
+def cell_means(points: np.ndarray, labels: np.ndarray, leaf: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centroids of the occupied (segment, ``leaf`` voxel) cells, in (label, z, y, x) cell order, and each
+    one's label: points of one segment only share a cell. ``leaf`` <= 0: the labelled points themselves."""
+    pts = np.ascontiguousarray(points, np.float64)
+    lab = np.ascontiguousarray(labels, np.int64)
+    ok = lab >= 0
+    if leaf <= 0 or not ok.any():
+        return pts[ok], lab[ok]
+    cell, lo, hi, top = _cells(pts, lab, float(leaf))
+    span = hi - lo + 1
+    n_codes = (int(top) + 1) * int(span[0]) * int(span[1]) * int(span[2])  # Python ints: no overflow
+    if n_codes >= 1 << 62:  # keys too wide for one code: the (label, z, y, x) rows sorted as such
+        rows = np.column_stack([lab[ok], cell[ok][:, ::-1] - lo[::-1]])
+        _, inv = np.unique(rows, axis=0, return_inverse=True)
+        inv = inv.reshape(-1)
+        cnt = np.bincount(inv).astype(np.float64)
+        cen = np.stack([np.bincount(inv, pts[ok, a]) for a in range(3)], axis=1) / cnt[:, None]
+        seg = np.zeros(cnt.size, np.int64)
+        seg[inv] = lab[ok]
+        return cen, seg
+    codes, sel = _cell_codes(cell, lab, lo, span)
+    codes, order = _radix_sort_pairs(codes, sel, max((n_codes - 1).bit_length(), 1))
+    return _run_means(codes, order, pts, lab)
