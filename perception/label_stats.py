@@ -117,21 +117,30 @@ def segment_stats(points: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, n
 
 @nb.njit(cache=True)
 def _cells(points, labels, leaf):  # pragma: no cover - compiled
-    """Each labelled point's cell (floor(p / leaf)), the cells' range and the largest label."""
+    """Each labelled finite point's cell (floor(p / leaf)) and label (-1 for the others), the cells' range,
+    the largest label and whether every cell index is exact as an integer (|p / leaf| < 2^52)."""
     n = labels.shape[0]
     cell = np.empty((n, 3), np.int64)
+    lab = np.full(n, -1, np.int64)
     lo = np.full(3, np.iinfo(np.int64).max)
     hi = np.full(3, np.iinfo(np.int64).min)
     top = np.int64(-1)
+    exact = True
     for i in range(n):
-        if labels[i] >= 0:
-            top = max(top, labels[i])
-            for a in range(3):
-                c = np.int64(np.floor(points[i, a] / leaf))
-                cell[i, a] = c
-                lo[a] = min(lo[a], c)
-                hi[a] = max(hi[a], c)
-    return cell, lo, hi, top
+        x, y, z = points[i, 0] / leaf, points[i, 1] / leaf, points[i, 2] / leaf
+        if labels[i] < 0 or not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            continue
+        if max(abs(x), abs(y), abs(z)) >= 2.0**52:
+            exact = False
+            continue
+        lab[i] = labels[i]
+        top = max(top, labels[i])
+        for a, v in enumerate((x, y, z)):
+            c = np.int64(np.floor(v))
+            cell[i, a] = c
+            lo[a] = min(lo[a], c)
+            hi[a] = max(hi[a], c)
+    return cell, lab, lo, hi, top, exact
 
 
 @nb.njit(cache=True)
@@ -181,24 +190,27 @@ def _run_means(codes, order, points, labels):  # pragma: no cover - compiled
 
 def cell_means(points: np.ndarray, labels: np.ndarray, leaf: float) -> tuple[np.ndarray, np.ndarray]:
     """Centroids of the occupied (segment, ``leaf`` voxel) cells, in (label, z, y, x) cell order, and each
-    one's label: points of one segment only share a cell. ``leaf`` <= 0: the labelled points themselves."""
+    one's label: points of one segment only share a cell; non-finite points are left out. ``leaf`` <= 0: the
+    labelled points themselves."""
     pts = np.ascontiguousarray(points, np.float64)
-    lab = np.ascontiguousarray(labels, np.int64)
-    ok = lab >= 0
-    if leaf <= 0 or not ok.any():
-        return pts[ok], lab[ok]
-    cell, lo, hi, top = _cells(pts, lab, float(leaf))
-    span = hi - lo + 1
-    n_codes = (int(top) + 1) * int(span[0]) * int(span[1]) * int(span[2])  # Python ints: no overflow
-    if n_codes >= 1 << 62:  # keys too wide for one code: the (label, z, y, x) rows sorted as such
-        rows = np.column_stack([lab[ok], cell[ok][:, ::-1] - lo[::-1]])
+    given = np.ascontiguousarray(labels, np.int64)
+    if leaf <= 0:
+        return pts[given >= 0], given[given >= 0]
+    cell, lab, lo, hi, top, exact = _cells(pts, given, float(leaf))
+    if top < 0 and exact:
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    span = [int(hi[a]) - int(lo[a]) + 1 for a in range(3)]
+    n_codes = (int(top) + 1) * span[0] * span[1] * span[2] if exact else 0  # Python ints: no overflow
+    if not exact or n_codes >= 1 << 62:  # keys too wide for one code: the (label, z, y, x) rows sorted as such
+        ok = (given >= 0) & np.all(np.isfinite(pts), axis=1)
+        rows = np.column_stack([given[ok].astype(np.float64), np.floor(pts[ok][:, ::-1] / leaf)])
         _, inv = np.unique(rows, axis=0, return_inverse=True)
         inv = inv.reshape(-1)
         cnt = np.bincount(inv).astype(np.float64)
         cen = np.stack([np.bincount(inv, pts[ok, a]) for a in range(3)], axis=1) / cnt[:, None]
         seg = np.zeros(cnt.size, np.int64)
-        seg[inv] = lab[ok]
+        seg[inv] = given[ok]
         return cen, seg
-    codes, sel = _cell_codes(cell, lab, lo, span)
+    codes, sel = _cell_codes(cell, lab, lo, np.array(span, np.int64))
     codes, order = _radix_sort_pairs(codes, sel, max((n_codes - 1).bit_length(), 1))
     return _run_means(codes, order, pts, lab)

@@ -34,7 +34,7 @@ def _stats_numpy(points: np.ndarray, labels: np.ndarray):
 
 
 def _cells_numpy(points: np.ndarray, labels: np.ndarray, leaf: float):
-    ok = labels >= 0
+    ok = (labels >= 0) & np.all(np.isfinite(points), axis=1)
     pts, lab = points[ok], labels[ok]
     cell = np.floor(pts / leaf).astype(np.int64)
     cell -= cell.min(axis=0)
@@ -78,11 +78,13 @@ def test_segment_stats_equal_numpy(seed: int, n: int, n_labels: int, nan_share: 
 
 @settings(max_examples=80, deadline=None)
 @given(seed=st.integers(0, 2**31), n=st.integers(1, 3000), scale=st.sampled_from([0.005, 0.3, 20.0]),
-       n_labels=st.sampled_from([1, 5, 300]), leaf=st.sampled_from([0.001, 0.01, 0.05, 1.0]))
-def test_cell_means_equal_numpy(seed: int, n: int, scale: float, n_labels: int, leaf: float) -> None:
-    pts, lab = _cloud(seed, n, scale, n_labels)
+       n_labels=st.sampled_from([1, 5, 300]), leaf=st.sampled_from([0.001, 0.01, 0.05, 1.0]),
+       nan_share=st.sampled_from([0.0, 0.05, 1.0]))
+def test_cell_means_equal_numpy(seed: int, n: int, scale: float, n_labels: int, leaf: float,
+                                nan_share: float) -> None:
+    pts, lab = _cloud(seed, n, scale, n_labels, nan_share)
     cen, seg = cell_means(pts, lab, leaf)
-    if not (lab >= 0).any():
+    if not ((lab >= 0) & np.all(np.isfinite(pts), axis=1)).any():
         assert cen.shape == (0, 3) and seg.shape == (0,)
         return
     want_cen, want_seg = _cells_numpy(pts, lab, leaf)
@@ -100,6 +102,13 @@ def test_cell_means_without_grid_and_with_keys_too_wide_for_one_code() -> None:
     order = np.lexsort((np.floor(pts[ok, 0] / 1e-9), np.floor(pts[ok, 1] / 1e-9), np.floor(pts[ok, 2] / 1e-9),
                         lab[ok]))
     assert np.array_equal(seg, lab[ok][order]) and np.array_equal(cen, pts[ok][order])  # one point per cell
+
+
+def test_cell_means_with_coordinates_beyond_exact_cell_indices() -> None:
+    pts = np.array([[1e300, 0.0, 0.0], [1e300, 0.0, 0.0], [0.001, 0.0, 0.0], [-1e18, 5.0, 0.0], [np.inf, 0, 0]])
+    cen, seg = cell_means(pts, np.array([0, 0, 0, 1, 1]), 0.01)
+    assert np.array_equal(seg, [0, 0, 1])
+    assert np.array_equal(cen, [[0.001, 0.0, 0.0], [1e300, 0.0, 0.0], [-1e18, 5.0, 0.0]])
 
 
 def test_cell_means_of_a_dense_cell_are_its_mean() -> None:
