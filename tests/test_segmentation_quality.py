@@ -22,6 +22,13 @@ equal-tuning protocol of ``scripts/quality_protocol.py`` (``scripts/pcl/lccp_gri
 seed 0.25 with concavity tolerance 20 deg and k-factor 1, the LCCP grid point and seed of highest mean WOv on
 the protocol's 8 tuning frames (held-out poses, none of them this frame).
 
+authors_labels* (region + 1 per pixel, 0 = none): the supervoxels above followed by the merging of the authors' own
+code (Verdoja et al., github.com/fverdoja/Fast-3D-Pointcloud-Segmentation, the code the thesis ran), from
+``scripts/pcl/verdoja_merge.cpp``: on the env frame and its noisy variant with the thesis's defaults
+(threshold 0.2, CIELAB, adaptive lambda); on the reference frame with the defaults (authors_labels), with
+(rgb, convexity, adapt, equalize) = (1, 0, 0, 1) (authors_equalized_labels) and with the equal-tuning preset
+(seed 0.25, threshold 0.1, convexity, adaptive: authors_tuned_labels).
+
 The noisy variant adds D435-like axial noise to that depth (sigma = z^2 * 0.1 px / (f * 0.05 m) with f the
 stereo focal length at 87 deg over 640 px; seed 0; rounded to mm), written out here so that it does not
 change with the env's sensor model.
@@ -84,6 +91,7 @@ def frame() -> dict[str, np.ndarray]:
     out["pcl_sv"] = f["pcl_sv_labels"][v, u].astype(np.int64)
     out["pcl_sv_seed025"] = f["pcl_sv_labels_seed025"][v, u].astype(np.int64)
     out["pcl_lccp"] = f["pcl_lccp_labels"][v, u].astype(np.int64)
+    out["authors"] = f["authors_labels"][v, u].astype(np.int64) - 1
     return out
 
 
@@ -95,7 +103,9 @@ def reference_frame() -> dict[str, np.ndarray]:
     return {"points": cloud.points.astype(np.float32), "colors": cloud.colors,
             "gt": f["instances"][v, u].astype(np.int64), "pcl_sv": f["pcl_sv_labels"][v, u].astype(np.int64),
             "pcl_lccp": f["pcl_lccp_labels"][v, u].astype(np.int64),
-            "pcl_lccp_tuned": f["pcl_lccp_tuned_labels"][v, u].astype(np.int64)}
+            "pcl_lccp_tuned": f["pcl_lccp_tuned_labels"][v, u].astype(np.int64),
+            **{key: f[f"{key}_labels"][v, u].astype(np.int64) - 1
+               for key in ("authors", "authors_equalized", "authors_tuned")}}
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +114,22 @@ def noisy_frame() -> dict[str, np.ndarray]:
     z = f["depth_mm"].astype(np.float64) / 1000.0
     k = 0.1 / (320.0 / math.tan(math.radians(43.5)) * 0.05)  # sigma(z) = k z^2, 1/m
     noisy = np.round((z + k * z * z * np.random.default_rng(0).standard_normal(z.shape)) * 1000.0) / 1000.0
-    return _cloud(f, np.where(z > 0, noisy, 0.0))
+    out = _cloud(f, np.where(z > 0, noisy, 0.0))
+    out["authors"] = f["authors_labels_noisy"][out["pixels"][:, 1], out["pixels"][:, 0]].astype(np.int64) - 1
+    return out
+
+
+def _agreement(a: np.ndarray, b: np.ndarray) -> float:
+    """Of the points labelled in both, the share in the overlap of their region with its best match on the other
+    side, the smaller of the two ways round (1.0: the same partition)."""
+    ok = (a >= 0) & (b >= 0)
+    pairs, cnt = np.unique(np.stack([a[ok], b[ok]]), axis=1, return_counts=True)
+    shares = []
+    for side in (0, 1):
+        best = np.zeros(int(pairs[side].max()) + 1, np.int64)
+        np.maximum.at(best, pairs[side], cnt)
+        shares.append(best.sum() / ok.sum())
+    return float(min(shares))
 
 
 def test_stored_pcl_labels_give_the_stored_scores(frame) -> None:
@@ -152,8 +177,38 @@ def test_pca_supervoxel_normals_hold_up_under_depth_noise(noisy_frame) -> None:
     assert wov(supervoxel_normals="pca", convexity_criterion=True) >= NOISY_PCA_CONVEX_WOV - 1e-6
 
 
+def test_merging_matches_the_authors_code(frame, noisy_frame, reference_frame) -> None:
+    """Our merging against the authors' own code on PCL's supervoxels (the thesis's pipeline): the same regions
+    where that code's adaptive lambda is finite, and their scores within round-off of the supervoxels'
+    differences (PCL's and the authors' code are float32)."""
+    cases = ((frame, "authors", {}, 0.999, 0.6086),  # agreement measured 0.9992, our WOv 0.6090
+             (noisy_frame, "authors", {}, 0.9999, 0.5726),  # 1.0000, 0.5726
+             (reference_frame, "authors_equalized", {"rgb_color_space": True, "adapt_lambda": False,
+                                                     "equalization": True}, 0.999, 0.5347),  # 0.9997, 0.5347
+             (reference_frame, "authors_tuned", EQUAL_TUNING, 0.999, 0.7006))  # 0.9995, 0.7006
+    for f, key, kw, min_agreement, authors_wov in cases:
+        labels = SupervoxelSegmenter(**kw).segment(f["points"], f["colors"])
+        assert _agreement(labels, f[key]) >= min_agreement, key
+        assert segmentation_metrics(f["gt"], f[key]).wov == pytest.approx(authors_wov, abs=1e-4), key
+        assert segmentation_metrics(f["gt"], labels).wov >= authors_wov - 1e-3, key
+
+
+def test_authors_code_merges_nothing_where_a_normal_is_nan(reference_frame) -> None:
+    """On the reference frame 16 of the 56 supervoxels have a NaN normal (PCL sums its voxels' normals, and a
+    voxel whose neighbourhood is degenerate has a NaN one): the authors' code's adaptive lambda, a mean over
+    all edges, is NaN and so is every weight, so that code merges nothing (its WOv is that of the supervoxels
+    alone); ours leaves NaN distances out of the mean and never merges such a pair."""
+    f = reference_frame
+    assert _agreement(f["authors"], f["pcl_sv"] - 1) == 1.0
+    assert segmentation_metrics(f["gt"], f["authors"]).wov == pytest.approx(REF_PCL_SV_WOV, abs=1e-6)
+    info = SupervoxelSegmenter().segment(f["points"], f["colors"], return_info=True)[1]
+    assert int(np.isnan(info.vccs.centroid_normal).any(axis=1).sum()) == 16
+    assert np.isfinite(info.merge.lambda_used) and info.merge.n_merges > 0
+
+
 @pytest.mark.xfail(strict=True, reason="goal not reached: WOv 0.6090 (defaults) / 0.6091 (convexity) vs PCL SV+LCCP "
-                                       "0.6109 on this frame; strict: remove this mark once it passes")
+                                       "0.6109 on this frame (the thesis's own pipeline, PCL + the authors' merging "
+                                       "code: 0.6086 / 0.6088); strict: remove this mark once it passes")
 def test_merging_reaches_pcl_lccp(frame) -> None:
     best = max(segmentation_metrics(frame["gt"], SupervoxelSegmenter(**kw).segment(
         frame["points"], frame["colors"])).wov for kw in ({}, {"convexity_criterion": True}))
@@ -173,7 +228,8 @@ def test_reference_frame_pcl_labels_and_supervoxels(reference_frame) -> None:
 
 @pytest.mark.xfail(strict=True, reason="not reached with the thesis's merging values: WOv 0.4360 (defaults) / 0.4145 "
                                        "(convexity) vs PCL SV+LCCP 0.5389 on the noisy reference frame (the floor: IoU "
-                                       "0.725 vs 0.866); reached under equal tuning (tests below); strict: remove this "
+                                       "0.725 vs 0.866; the authors' merging code merges nothing here, 0.2141); "
+                                       "reached under equal tuning (tests below); strict: remove this "
                                        "mark once it passes")
 def test_merging_reaches_pcl_lccp_on_the_reference_frame(reference_frame) -> None:
     f = reference_frame

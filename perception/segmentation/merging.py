@@ -24,7 +24,9 @@ Edges live in a heap with lazy invalidation (a version per region), in a compile
 lists are lazy too (a merged region's id resolves to the region it joined). A NaN distance (degenerate
 normal: VCCS gives one to a supervoxel with any NaN voxel normal, in practice 1-3 voxel supervoxels)
 counts as +inf, so such a pair is never merged, and adaptive lambda averages the finite distances; the
-authors' code has no such guard (a NaN there enters the lambda mean and so every weight).
+authors' code has no such guard (a NaN there enters the lambda mean and so every weight, and it merges
+nothing). Where its lambda is finite, the regions equal that code's on PCL's supervoxels for 99.9 % of the
+points and more (``scripts/pcl/verdoja_merge.cpp``, ``tests/test_segmentation_quality.py``).
 """
 
 from __future__ import annotations
