@@ -3,11 +3,16 @@
 // perception.segmentation's merging. Neither PCL nor that code is a dependency of lt-warehouse; this is an
 // optional comparison, built against a checkout of the authors' repository.
 //
-// Build (Debian: apt-get install libpcl-dev; F3D = a checkout of the authors' repository):
+// Build (Debian: apt-get install libpcl-dev libopencv-dev; F3D = a copy of the authors' repository, commit
+// 4c50e4e, made to build against PCL >= 1.11, whose pointers are std::shared_ptr, and to include what it uses):
+//   sed -i 's/boost::make_shared/std::make_shared/' $F3D/src/clustering.cpp $F3D/src/testing.cpp
+//   sed -i '0,/#include "supervoxel_clustering\/clustering.h"/s//#include <pcl\/common\/io.h>\n&/' \
+//     $F3D/src/clustering.cpp
 //   g++ -O2 -std=c++17 verdoja_merge.cpp $F3D/src/clustering.cpp $F3D/src/clustering_state.cpp \
 //     $F3D/src/color_utilities.cpp $F3D/src/testing.cpp -I$F3D/include -o verdoja_merge \
-//     -I/usr/include/pcl-1.13 -I/usr/include/eigen3 -lpcl_segmentation -lpcl_io -lpcl_common -lpcl_octree \
-//     -lpcl_kdtree -lpcl_search -lpcl_features -lpcl_filters
+//     -I/usr/include/pcl-1.13 -I/usr/include/eigen3 -I/usr/include/opencv4 -lpcl_segmentation -lpcl_io \
+//     -lpcl_common -lpcl_octree -lpcl_kdtree -lpcl_search -lpcl_features -lpcl_filters -lopencv_core \
+//     -lopencv_imgproc
 // Run: verdoja_merge in.pcd out.txt seed_resolution threshold [rgb convexity criterion lambda]
 //   criterion: 0 manual lambda, 1 adaptive lambda (default), 2 equalisation; rgb, convexity: 0 or 1.
 // Writes one region per input point, one per line (0 = no supervoxel; regions numbered 1.. in the authors'
