@@ -194,15 +194,17 @@ def test_merging_matches_the_authors_code(frame, noisy_frame, reference_frame) -
 
 
 def test_authors_code_merges_nothing_where_a_normal_is_nan(reference_frame) -> None:
-    """On the reference frame 16 of the 56 supervoxels have a NaN normal (PCL sums its voxels' normals, and a
-    voxel whose neighbourhood is degenerate has a NaN one): the authors' code's adaptive lambda, a mean over
-    all edges, is NaN and so is every weight, so that code merges nothing (its WOv is that of the supervoxels
+    """On the reference frame one adjacency edge joins two one-voxel supervoxels seeded on voxels with a NaN
+    normal (such a seed never grows: every distance to it is NaN). The authors' code's adaptive lambda, a mean over all
+    edges, is then NaN and so is every weight, so that code merges nothing (its WOv is that of the supervoxels
     alone); ours leaves NaN distances out of the mean and never merges such a pair."""
     f = reference_frame
     assert _agreement(f["authors"], f["pcl_sv"] - 1) == 1.0
     assert segmentation_metrics(f["gt"], f["authors"]).wov == pytest.approx(REF_PCL_SV_WOV, abs=1e-6)
     info = SupervoxelSegmenter().segment(f["points"], f["colors"], return_info=True)[1]
-    assert int(np.isnan(info.vccs.centroid_normal).any(axis=1).sum()) == 16
+    nan_normal = np.isnan(info.vccs.centroid_normal).any(axis=1)
+    assert int(nan_normal[info.vccs.adjacency].all(axis=1).sum()) == 1
+    assert int(nan_normal[info.vccs.adjacency].any(axis=1).sum()) == 1
     assert np.isfinite(info.merge.lambda_used) and info.merge.n_merges > 0
 
 
