@@ -26,8 +26,9 @@ authors_labels* (region + 1 per pixel, 0 = none): the supervoxels above followed
 code (Verdoja et al., github.com/fverdoja/Fast-3D-Pointcloud-Segmentation, the code the thesis ran), from
 ``scripts/pcl/verdoja_merge.cpp``: on the env frame and its noisy variant with the thesis's defaults
 (threshold 0.2, CIELAB, adaptive lambda); on the reference frame with the defaults (authors_labels), with
-(rgb, convexity, adapt, equalize) = (1, 0, 0, 1) (authors_equalized_labels) and with the equal-tuning preset
-(seed 0.25, threshold 0.1, convexity, adaptive: authors_tuned_labels).
+(rgb, convexity, adapt, equalize) = (1, 0, 0, 1) (authors_equalized_labels) and with the equal-tuning presets
+(seed 0.25, threshold 0.1, convexity, adaptive: authors_tuned_labels; threshold 0.1, RGB, manual lambda 0.5:
+authors_tuned_075_labels).
 
 The noisy variant adds D435-like axial noise to that depth (sigma = z^2 * 0.1 px / (f * 0.05 m) with f the
 stereo focal length at 87 deg over 640 px; seed 0; rounded to mm), written out here so that it does not
@@ -105,7 +106,7 @@ def reference_frame() -> dict[str, np.ndarray]:
             "pcl_lccp": f["pcl_lccp_labels"][v, u].astype(np.int64),
             "pcl_lccp_tuned": f["pcl_lccp_tuned_labels"][v, u].astype(np.int64),
             **{key: f[f"{key}_labels"][v, u].astype(np.int64) - 1
-               for key in ("authors", "authors_equalized", "authors_tuned")}}
+               for key in ("authors", "authors_equalized", "authors_tuned", "authors_tuned_075")}}
 
 
 @pytest.fixture(scope="module")
@@ -185,7 +186,8 @@ def test_merging_matches_the_authors_code(frame, noisy_frame, reference_frame) -
              (noisy_frame, "authors", {}, 0.9999, 0.5726),  # 1.0000, 0.5726
              (reference_frame, "authors_equalized", {"rgb_color_space": True, "adapt_lambda": False,
                                                      "equalization": True}, 0.999, 0.5347),  # 0.9997, 0.5347
-             (reference_frame, "authors_tuned", EQUAL_TUNING, 0.999, 0.7006))  # 0.9995, 0.7006
+             (reference_frame, "authors_tuned", EQUAL_TUNING, 0.999, 0.7006),  # 0.9995, 0.7006
+             (reference_frame, "authors_tuned_075", EQUAL_TUNING_SEED_075, 0.999, 0.5920))  # 0.9997, 0.5920
     for f, key, kw, min_agreement, authors_wov in cases:
         labels = SupervoxelSegmenter(**kw).segment(f["points"], f["colors"])
         assert _agreement(labels, f[key]) >= min_agreement, key
