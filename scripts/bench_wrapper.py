@@ -4,8 +4,9 @@
 The wrapped env (default: the top camera at 640x480 with D435 noise, the wrapper's defaults: tuned
 supervoxels, 1 cm descriptor grid, overlap gate) drives the patrol policy; every step segments, describes
 and matches the frame against the growing store. The baseline, timed in the same run on the same frames
-(interleaved batches): the bare env step plus :func:`perception.pipeline.process_frame` on its frame, i.e.
-the perception work without the wrapper's store, matching and label image. Ratio = baseline / wrapped step
+(interleaved batches): the bare env step plus :func:`perception.pipeline.process_frame`'s steps on its frame
+(each timed: back-projection, segmentation, description), i.e. the perception work without the wrapper's
+store, matching and label image. Ratio = baseline / wrapped step
 (1.0 = the wrapper adds nothing); the stages of the wrapped step are printed too.
 
     python scripts/bench_wrapper.py [--steps 12] [--width 640 --height 480] [--cameras top]
@@ -28,7 +29,9 @@ import gymnasium as gym  # noqa: E402
 import lt_env  # noqa: E402,F401
 from lt_env.policies import WaypointPatrol  # noqa: E402
 from lt_env.wrappers_perception import PerceptionObservation  # noqa: E402
-from perception.pipeline import process_frame  # noqa: E402
+from perception.pipeline import describe_segments, frame_to_cloud, segment_cloud  # noqa: E402
+
+PARTS = ("  frame_to_cloud", "  segment_cloud", "  describe_segments")  # process_frame's steps
 
 
 def main() -> None:
@@ -46,7 +49,8 @@ def main() -> None:
     obs, _ = env.reset(seed=0)
     for _ in range(2):  # warm-up: compile and cache the kernels
         obs, *_ = env.step(policy.act(obs["odom"]))
-    wrapped, bare, stages = [], [], {"env step": [], "process_frame": []}
+    wrapped, bare = [], []
+    stages: dict[str, list[float]] = {"env step": [], "process_frame": [], **{name: [] for name in PARTS}}
     for _ in range(args.steps):
         action = policy.act(obs["odom"])
         t0 = time.perf_counter()
@@ -56,13 +60,23 @@ def main() -> None:
         t1 = time.perf_counter()
         raw, *_ = base.step(np.zeros(3))
         t2 = time.perf_counter()
-        for cam in args.cameras:
-            process_frame(raw[f"rgb_{cam}"], raw[f"depth_{cam}"], base.camera_info(cam)["K"], env.segmenter,
-                          env.config)
+        parts = dict.fromkeys(PARTS, 0.0)
+        for cam in args.cameras:  # process_frame's steps, each timed
+            ta = time.perf_counter()
+            cloud = frame_to_cloud(raw[f"rgb_{cam}"], raw[f"depth_{cam}"], base.camera_info(cam)["K"], env.config)
+            tb = time.perf_counter()
+            labels = segment_cloud(cloud, env.segmenter, env.config.min_segment_points)
+            tc = time.perf_counter()
+            describe_segments(cloud, labels, env.config)
+            td = time.perf_counter()
+            for name, dt in zip(PARTS, (tb - ta, tc - tb, td - tc), strict=True):
+                parts[name] += dt
         t3 = time.perf_counter()
         bare.append(t3 - t1)
         stages["env step"].append(t2 - t1)
         stages["process_frame"].append(t3 - t2)
+        for name, dt in parts.items():
+            stages[name].append(dt)
     w, b = statistics.median(wrapped), statistics.median(bare)
     print(f"PerceptionObservation, cameras {args.cameras} at {args.width}x{args.height}, {args.steps} steps, "
           f"{env.stored} segments stored at the end")
