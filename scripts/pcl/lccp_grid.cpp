@@ -11,53 +11,28 @@
 // tolerance 5/10/15/20/30 deg, k-factor 0/1, smoothness check off/on. Supervoxels: voxel 0.015 m, colour
 // 0.2, spatial 0.4, normal 1.0, no single-camera transform (the thesis's values). LCCP otherwise as PCL's
 // pcl_example_lccp_segmentation: sanity check off, smoothness (0.015, seed, 0.1), minimum segment size 0.
-#include <pcl/io/pcd_io.h>
 #include <pcl/segmentation/lccp_segmentation.h>
-#include <pcl/segmentation/supervoxel_clustering.h>
 
-#include <cstdint>
-#include <cstdio>
-#include <fstream>
 #include <iostream>
-#include <map>
-#include <stdexcept>
-#include <string>
 
-using PointT = pcl::PointXYZRGBA;
-
-// Written to path.tmp and renamed, so that an interrupted run leaves no partial file for a rerun to trust.
-static void write_labels(const std::string& path, const pcl::PointCloud<pcl::PointXYZL>& cloud) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp);
-    for (const auto& p : cloud.points) out << p.label << "\n";
-    if (!out) throw std::runtime_error("cannot write " + tmp);
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) throw std::runtime_error("cannot rename " + tmp);
-}
+#include "thesis_supervoxels.h"
 
 int main(int argc, char** argv) {
   if (argc != 4) {
     std::cerr << "usage: lccp_grid in.pcd out_prefix seed_resolution\n";
     return 2;
   }
-  pcl::PointCloud<PointT>::Ptr cloud(new pcl::PointCloud<PointT>);
-  if (pcl::io::loadPCDFile<PointT>(argv[1], *cloud) < 0) return 1;
+  const pcl::PointCloud<PointT>::Ptr cloud = load_cloud(argv[1]);
   const std::string prefix = argv[2];
   const float seed = std::stof(argv[3]);
 
-  pcl::SupervoxelClustering<PointT> sv(0.015f, seed);
-  sv.setUseSingleCameraTransform(false);
-  sv.setInputCloud(cloud);
-  sv.setColorImportance(0.2f);
-  sv.setSpatialImportance(0.4f);
-  sv.setNormalImportance(1.0f);
-  std::map<std::uint32_t, pcl::Supervoxel<PointT>::Ptr> clusters;
-  sv.extract(clusters);
+  pcl::SupervoxelClustering<PointT> sv(kThesisVoxelResolution, seed);
+  SupervoxelMap clusters;
+  extract_thesis_supervoxels(sv, cloud, clusters);
   std::multimap<std::uint32_t, std::uint32_t> adjacency;
   sv.getSupervoxelAdjacency(adjacency);
   const pcl::PointCloud<pcl::PointXYZL>::Ptr sv_labeled = sv.getLabeledCloud();
-  write_labels(prefix + "_sv.txt", *sv_labeled);
+  write_lines(prefix + "_sv.txt", labels_of(*sv_labeled));
 
   for (const int tolerance : {5, 10, 15, 20, 30})
     for (const int k : {0, 1})
@@ -72,9 +47,9 @@ int main(int argc, char** argv) {
         lccp.segment();
         pcl::PointCloud<pcl::PointXYZL>::Ptr labeled = sv_labeled->makeShared();
         lccp.relabelCloud(*labeled);
-        write_labels(prefix + "_c" + std::to_string(tolerance) + "_k" + std::to_string(k) + "_s" +
-                         std::to_string(smooth) + ".txt",
-                     *labeled);
+        write_lines(prefix + "_c" + std::to_string(tolerance) + "_k" + std::to_string(k) + "_s" +
+                        std::to_string(smooth) + ".txt",
+                    labels_of(*labeled));
       }
   std::cerr << argv[1] << " seed " << seed << ": " << clusters.size() << " supervoxels\n";
   return 0;

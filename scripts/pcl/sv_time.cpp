@@ -8,37 +8,25 @@
 // Run: sv_time in.pcd seed_resolution repeats
 // Prints one line per repeat: the wall time of construction + setInputCloud + extract in ms, then the number
 // of supervoxels. Parameters: voxel 0.015 m, colour 0.2, spatial 0.4, normal 1.0, no single-camera transform
-// (the thesis's values, as lccp_grid.cpp).
-#include <pcl/io/pcd_io.h>
-#include <pcl/segmentation/supervoxel_clustering.h>
-
+// (the thesis's values, thesis_supervoxels.h).
 #include <chrono>
-#include <cstdint>
 #include <iostream>
-#include <map>
-#include <string>
 
-using PointT = pcl::PointXYZRGBA;
+#include "thesis_supervoxels.h"
 
 int main(int argc, char** argv) {
   if (argc != 4) {
     std::cerr << "usage: sv_time in.pcd seed_resolution repeats\n";
     return 2;
   }
-  pcl::PointCloud<PointT>::Ptr cloud(new pcl::PointCloud<PointT>);
-  if (pcl::io::loadPCDFile<PointT>(argv[1], *cloud) < 0) return 1;
+  const pcl::PointCloud<PointT>::Ptr cloud = load_cloud(argv[1]);
   const float seed = std::stof(argv[2]);
   const int repeats = std::stoi(argv[3]);
   for (int r = 0; r < repeats; ++r) {
     const auto t0 = std::chrono::steady_clock::now();
-    pcl::SupervoxelClustering<PointT> sv(0.015f, seed);
-    sv.setUseSingleCameraTransform(false);
-    sv.setInputCloud(cloud);
-    sv.setColorImportance(0.2f);
-    sv.setSpatialImportance(0.4f);
-    sv.setNormalImportance(1.0f);
-    std::map<std::uint32_t, pcl::Supervoxel<PointT>::Ptr> clusters;
-    sv.extract(clusters);
+    pcl::SupervoxelClustering<PointT> sv(kThesisVoxelResolution, seed);
+    SupervoxelMap clusters;
+    extract_thesis_supervoxels(sv, cloud, clusters);
     const auto t1 = std::chrono::steady_clock::now();
     std::cout << std::chrono::duration<double, std::milli>(t1 - t0).count() << " " << clusters.size() << std::endl;
   }

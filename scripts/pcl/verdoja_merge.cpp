@@ -17,21 +17,13 @@
 //   criterion: 0 manual lambda, 1 adaptive lambda (default), 2 equalisation; rgb, convexity: 0 or 1.
 // Writes one region per input point, one per line (0 = no supervoxel; regions numbered 1.. in the authors'
 // order), to out.txt.tmp renamed to out.txt. Supervoxels: voxel 0.015 m, colour 0.2, spatial 0.4, normal 1.0,
-// no single-camera transform (the thesis's values, as lccp_grid.cpp).
-#include <pcl/io/pcd_io.h>
-#include <pcl/segmentation/supervoxel_clustering.h>
-
-#include <cstdint>
-#include <cstdio>
+// no single-camera transform (the thesis's values, thesis_supervoxels.h).
 #include <cstring>
-#include <fstream>
 #include <iostream>
-#include <map>
-#include <stdexcept>
-#include <string>
 #include <tuple>
 
 #include "supervoxel_clustering/clustering.h"
+#include "thesis_supervoxels.h"
 
 using Key = std::tuple<std::uint32_t, std::uint32_t, std::uint32_t>;
 
@@ -46,8 +38,7 @@ int main(int argc, char** argv) {
     std::cerr << "usage: verdoja_merge in.pcd out.txt seed_resolution threshold [rgb convexity criterion lambda]\n";
     return 2;
   }
-  pcl::PointCloud<PointT>::Ptr cloud(new pcl::PointCloud<PointT>);
-  if (pcl::io::loadPCDFile<PointT>(argv[1], *cloud) < 0) return 1;
+  const pcl::PointCloud<PointT>::Ptr cloud = load_cloud(argv[1]);
   const std::string out_path = argv[2];
   const float seed = std::stof(argv[3]);
   const float threshold = std::stof(argv[4]);
@@ -56,14 +47,9 @@ int main(int argc, char** argv) {
   const int criterion = argc == 9 ? std::stoi(argv[7]) : 1;
   const float lambda = argc == 9 ? std::stof(argv[8]) : 0.5f;
 
-  pcl::SupervoxelClustering<PointT> sv(0.015f, seed);
-  sv.setUseSingleCameraTransform(false);
-  sv.setInputCloud(cloud);
-  sv.setColorImportance(0.2f);
-  sv.setSpatialImportance(0.4f);
-  sv.setNormalImportance(1.0f);
+  pcl::SupervoxelClustering<PointT> sv(kThesisVoxelResolution, seed);
   ClusteringT clusters;
-  sv.extract(clusters);
+  extract_thesis_supervoxels(sv, cloud, clusters);
   AdjacencyMapT adjacency;
   sv.getSupervoxelAdjacency(adjacency);
   const pcl::PointCloud<pcl::PointXYZL>::Ptr sv_labeled = sv.getLabeledCloud();
@@ -90,13 +76,10 @@ int main(int argc, char** argv) {
       region_of[it->second] = r;
     }
   }
-  const std::string tmp = out_path + ".tmp";
-  {
-    std::ofstream out(tmp);
-    for (const auto& p : sv_labeled->points) out << (p.label == 0 ? 0u : region_of.at(p.label)) << "\n";
-    if (!out) throw std::runtime_error("cannot write " + tmp);
-  }
-  if (std::rename(tmp.c_str(), out_path.c_str()) != 0) throw std::runtime_error("cannot rename " + tmp);
+  std::vector<std::uint32_t> out;
+  out.reserve(sv_labeled->size());
+  for (const auto& p : sv_labeled->points) out.push_back(p.label == 0 ? 0u : region_of.at(p.label));
+  write_lines(out_path, out);
   std::cerr << argv[1] << " seed " << seed << ": " << clusters.size() << " supervoxels, " << regions.size()
             << " regions (lambda " << merging.get_lambda() << ")\n";
   return 0;
