@@ -168,7 +168,7 @@ def _pca_normal(q, bi, kk, x, y, z, A, V, nrm):  # pragma: no cover - compiled
     m0 = m1 = m2 = 0.0
     s00 = s01 = s02 = s11 = s12 = s22 = 0.0
     for r in range(kk):
-        u = bi[r]
+        u = np.uint64(bi[r])  # unsigned: no negative-index wrap in the loads
         dx, dy, dz = q[u, 0] - x, q[u, 1] - y, q[u, 2] - z
         m0 += dx
         m1 += dy
@@ -242,7 +242,7 @@ def _knn_normals(points, order, starts, counts, k, cell_size, rows, row_lb, ring
                     if n1 < 0 or n2 < 0 or n1 >= dims[1] or n2 >= dims[2]:
                         continue
                     base = (n2 * dims[1] + n1) * dims[0]
-                    if head[base] == head[base + dims[0]]:
+                    if head[np.uint64(base)] == head[np.uint64(base + dims[0])]:
                         continue  # empty row
                     e1 = n1 * h - g1 if n1 > c1 else (g1 - (n1 + 1) * h if n1 < c1 else 0.0)
                     e2 = n2 * h - g2 if n2 > c2 else (g2 - (n2 + 1) * h if n2 < c2 else 0.0)
@@ -252,12 +252,14 @@ def _knn_normals(points, order, starts, counts, k, cell_size, rows, row_lb, ring
                     w = np.sqrt(rem)
                     x0 = max(int(np.floor((g0 - w) * inv_h - 1e-6)), 0)
                     x1 = min(int(np.floor((g0 + w) * inv_h + 1e-6)), dims[0] - 1)
-                    for u in range(head[base + x0], head[base + x1 + 1]):
+                    mu = np.uint64(m)  # indices unsigned here: numba then drops the negative-index wrap (~8 %)
+                    for u in range(np.uint64(head[base + x0]), np.uint64(head[base + x1 + 1])):
                         dx, dy, dz = qs[u, 0] - x, qs[u, 1] - y, qs[u, 2] - z
                         d = dx * dx + dy * dy + dz * dz
-                        cd[m] = d
-                        cj[m] = slot[u]
-                        m += d <= lim
+                        cd[mu] = d
+                        cj[mu] = slot[u]
+                        mu += np.uint64(d <= lim)
+                    m = np.int64(mu)
                     if m >= full:  # cut back to the kk best: the k-th of them bounds the rest
                         _rank_select(cd, cj, m, kk, bd, bi)
                         for r in range(kk):
