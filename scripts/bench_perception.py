@@ -156,6 +156,35 @@ def numpy_vfh(pts: np.ndarray, nrm: np.ndarray, vp: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
+def bench_segment_normals(pts: np.ndarray, seg: np.ndarray, cfg: PipelineConfig, repeats: int) -> None:
+    """describe_segments' k-NN normals (exact, within each segment) against open3d's ``estimate_normals`` with
+    the same k on each segment's points, in the same run (open3d's threads follow the CPUs the process may
+    use: one under the ``taskset -c 0`` of BENCHMARKS.md)."""
+    import open3d as o3d
+
+    from perception.segment_normals import search_cell, segment_normals
+
+    groups = [np.flatnonzero(seg == s) for s in np.unique(seg)]
+
+    def with_open3d() -> np.ndarray:
+        out = np.zeros_like(pts)
+        for g in groups:
+            pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts[g]))
+            pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(cfg.normal_k))
+            out[g] = np.asarray(pc.normals)
+        return out
+
+    def ours() -> np.ndarray:
+        return segment_normals(pts, seg, cfg.normal_k, search_cell(cfg.descriptor_leaf, cfg.normal_k))
+
+    t_o3d, t_ours = _median_s(with_open3d, repeats), _median_s(ours, repeats)
+    agree = float(np.mean(np.abs(np.sum(ours() * with_open3d(), axis=1)) > 0.999))
+    print(f"  k-NN normals (k = {cfg.normal_k}, {pts.shape[0]} points), whole frame:")
+    print(f"    open3d estimate_normals per segment {t_o3d * 1e3:8.1f} ms  (1.00)")
+    print(f"    segment_normals                     {t_ours * 1e3:8.1f} ms  ({t_o3d / t_ours:5.2f}x faster; "
+          f"{agree:.4%} of the normals within 2.6 deg of open3d's, either sign)")
+
+
 def bench_vfh(cloud, labels: np.ndarray, cfg: PipelineConfig, repeats: int, rng: np.random.Generator) -> None:
     """VFH per segment: the frame's segments (with normals) and random 1000-point segments."""
     from perception.label_stats import cell_means
@@ -174,6 +203,7 @@ def bench_vfh(cloud, labels: np.ndarray, cfg: PipelineConfig, repeats: int, rng:
     print(f"  baseline numpy (inexact)           {t_base * 1e3:8.3f} ms  (1.00)")
     print(f"  compute_vfh_batch                  {t_batch * 1e3:8.3f} ms  ({t_base / t_batch:5.2f}x faster)")
     print(f"  describe_segments (grid+normals+VFH) {t_desc * 1e3:6.3f} ms")
+    bench_segment_normals(pts, seg, cfg, repeats)
     k, ms = 1000, 20
     centres = rng.uniform(-3, 3, (ms, 3))
     rp = (np.repeat(centres, k, axis=0) + rng.normal(0, 0.2, (ms * k, 3))).astype(np.float32)
