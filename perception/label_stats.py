@@ -20,9 +20,11 @@ __all__ = ["cell_means", "compact_labels", "segment_stats"]
 _AHEAD = 8  # points ahead whose coordinates are prefetched in the gathers
 
 
-def _dense_ok(labels: np.ndarray) -> bool:
-    """Whether a table indexed by label is small enough (largest label within a few times the count)."""
-    return labels.size > 0 and int(labels.max()) < 4 * labels.size + 1024
+def _table_size(labels: np.ndarray) -> int | None:
+    """Size of a table indexed by label (largest label + 1; 0 if none is >= 0), or None where that would be
+    large against the count (sparse ids: the numpy path)."""
+    top = int(labels.max()) if labels.size else -1
+    return max(top + 1, 0) if top < 4 * labels.size + 1024 else None
 
 
 @nb.njit(cache=True)
@@ -48,8 +50,9 @@ def compact_labels(labels: np.ndarray, min_points: int) -> np.ndarray:
     """Labels relabelled 0..M-1 in ascending order of the old ones; labels < 0 and segments with fewer than
     ``min_points`` points -> -1."""
     lab = np.ascontiguousarray(labels, np.int64)
-    if _dense_ok(lab):
-        return _compact(lab, int(min_points), int(lab.max()) + 1) if lab.max() >= 0 else np.full(lab.size, -1)
+    size = _table_size(lab)
+    if size is not None:
+        return _compact(lab, int(min_points), size)
     out = np.full(lab.shape[0], -1, np.int64)
     ok = lab >= 0
     if not ok.any():
@@ -101,8 +104,9 @@ def segment_stats(points: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, n
     centroids (M, 3))``."""
     pts = np.ascontiguousarray(points, np.float64)
     lab = np.ascontiguousarray(labels, np.int64)
-    if _dense_ok(lab) and lab.max() >= 0:
-        return _stats(pts, lab, int(lab.max()) + 1)
+    size = _table_size(lab)
+    if size is not None:
+        return _stats(pts, lab, size)
     lab = np.where(np.all(np.isfinite(pts), axis=1), lab, -1)
     ids = np.unique(lab[lab >= 0])
     if ids.size == 0:
