@@ -1,13 +1,17 @@
 """voxelize's adjacency against a brute-force 27-neighbourhood, on the dense column table and on both
 hash-table fallbacks (a wide x-y extent, far-apart voxels in the columns); voxel means against PCL's
-float32 arithmetic; voxel normals against PCA of the explicit index lists, and NaN on exact lines."""
+float32 arithmetic; voxel normals against PCA of the explicit index lists, and NaN on exact lines; eigen33's
+trigonometry-free roots against atan2, cos and sin, and its eigenpairs against numpy's."""
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from perception.segmentation.voxel_grid import _morton, compute_voxel_normals, voxelize
+from perception.segmentation.voxel_grid import _cos_sin_third, _morton, compute_voxel_normals, eigen33, voxelize
 
 _FWD = [(0, 0, 1)] + [(dx, dy, dz) for dx, dy in ((0, 1), (1, -1), (1, 0), (1, 1)) for dz in (-1, 0, 1)]
 
@@ -149,3 +153,55 @@ def test_exact_lines_get_nan_normals(axis: int) -> None:
     assert np.isfinite(n[bent_ids[4:9]]).all()  # the bent voxel (6) is in their 2-rings
     assert np.isnan(n[bent_ids[:4]]).all() and np.isnan(n[bent_ids[9:]]).all()  # not in these
     assert np.isfinite(n[g.point_voxel[24:]]).all()
+
+
+@nb.njit(cache=False)
+def _cos_sin_third_array(s: np.ndarray, h: np.ndarray) -> np.ndarray:
+    out = np.empty((s.shape[0], 2))
+    for i in range(s.shape[0]):
+        out[i, 0], out[i, 1] = _cos_sin_third(s[i], h[i])
+    return out
+
+
+def test_cube_root_angles_match_the_trigonometry() -> None:
+    """eigen33's (cos, sin) of atan2(s, h) / 3 without trigonometry: within 2 ulp of the libm value over the
+    whole half circle and its radii (the ends included), atan2(0, 0) = 0, and NaN in gives NaN out."""
+    a = np.concatenate([np.linspace(0.0, np.pi, 200_001), [np.pi / 3, np.nextafter(np.pi, 0.0)]])
+    for r in (1e-30, 1e-8, 1.0, 3.7, 1e20):
+        got = _cos_sin_third_array(r * np.sin(a), r * np.cos(a))
+        exp = np.stack([np.cos(np.arctan2(r * np.sin(a), r * np.cos(a)) / 3.0),
+                        np.sin(np.arctan2(r * np.sin(a), r * np.cos(a)) / 3.0)], axis=1)
+        assert np.abs(got - exp).max() <= 2 * np.finfo(float).eps, r
+    special = _cos_sin_third_array(np.array([0.0, 0.0, np.nan, 1.0]), np.array([0.0, -2.0, 1.0, np.nan]))
+    np.testing.assert_allclose(special[:2], [[1.0, 0.0], [0.5, np.sqrt(3.0) / 2.0]], rtol=0,
+                               atol=2 * np.finfo(float).eps)
+    assert np.isnan(special[2:]).all()
+
+
+@nb.njit(cache=False)
+def _eigen33_of(m: np.ndarray) -> tuple[float, float, float, float]:
+    return eigen33(m[0, 0], m[0, 1], m[0, 2], m[1, 1], m[1, 2], m[2, 2])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3), min_size=9, max_size=9), st.floats(-6.0, 6.0),
+       st.lists(st.floats(0.0, 1.0), min_size=2, max_size=2))
+def test_eigen33_matches_numpy(entries: list[float], log_scale: float, spread: list[float]) -> None:
+    """Smallest eigenvalue and (where it is well separated) its eigenvector of a symmetric positive
+    semi-definite matrix (largest eigenvalue 10^log_scale) against numpy's eigh. The eigenvalue to 1e-7 of the
+    largest: the closed form's conditioning at a double root is sqrt(eps) (1.7e-9 for diag(0.5, 0.5, 1), with
+    trigonometry as without); to 1e-9 where the two least are apart; zero, as PCL gives it, where the scaled
+    determinant is below FLT_EPSILON."""
+    q, _ = np.linalg.qr(np.array(entries).reshape(3, 3) + 1e-3 * np.eye(3))
+    lam = np.sort(np.array(spread + [1.0])) * 10.0**log_scale
+    m = (q * lam) @ q.T
+    m = (m + m.T) / 2.0
+    w, e = np.linalg.eigh(m)
+    got = _eigen33_of(m)
+    if abs(np.linalg.det(m / np.abs(m).max())) < np.finfo(np.float32).eps:
+        assert got[0] == 0.0  # PCL's computeRoots2: a determinant below FLT_EPSILON makes one root zero
+        return
+    assert abs(got[0] - w[0]) <= 1e-7 * w[2]
+    if w[1] - w[0] > 1e-3 * w[2]:
+        assert abs(got[0] - w[0]) <= 1e-9 * w[2]
+        assert abs(abs(np.dot(got[1:], e[:, 0])) - 1.0) <= 1e-6
