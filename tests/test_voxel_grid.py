@@ -11,7 +11,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from perception.segmentation.voxel_grid import _cos_sin_third, _morton, compute_voxel_normals, eigen33, voxelize
+from perception.segmentation.voxel_grid import (
+    _cos_sin_third,
+    _eigen33_cubic,
+    _morton,
+    compute_voxel_normals,
+    eigen33,
+    voxelize,
+)
 
 _FWD = [(0, 0, 1)] + [(dx, dy, dz) for dx, dy in ((0, 1), (1, -1), (1, 0), (1, 1)) for dz in (-1, 0, 1)]
 
@@ -183,25 +190,39 @@ def _eigen33_of(m: np.ndarray) -> tuple[float, float, float, float]:
     return eigen33(m[0, 0], m[0, 1], m[0, 2], m[1, 1], m[1, 2], m[2, 2])
 
 
+@nb.njit(cache=False)
+def _trigonometric_root(m: np.ndarray) -> float:
+    """The smallest root as PCL's computeRoots writes it, with atan2, cos and sin."""
+    scale, _, _, _, _, _, _, c2_3, rho, sqrt_q, half_b, quadratic = _eigen33_cubic(
+        m[0, 0], m[0, 1], m[0, 2], m[1, 1], m[1, 2], m[2, 2])
+    if quadratic:
+        return 0.0
+    t = np.arctan2(sqrt_q, half_b) / 3.0
+    r0 = min(c2_3 + 2.0 * rho * np.cos(t), c2_3 - rho * (np.cos(t) + np.sqrt(3.0) * np.sin(t)),
+             c2_3 - rho * (np.cos(t) - np.sqrt(3.0) * np.sin(t)))
+    return scale * max(r0, 0.0)
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.floats(-1e3, 1e3), min_size=9, max_size=9), st.floats(-6.0, 6.0),
        st.lists(st.floats(0.0, 1.0), min_size=2, max_size=2))
 def test_eigen33_matches_numpy(entries: list[float], log_scale: float, spread: list[float]) -> None:
     """Smallest eigenvalue and (where it is well separated) its eigenvector of a symmetric positive
-    semi-definite matrix (largest eigenvalue 10^log_scale) against numpy's eigh. The eigenvalue to 1e-7 of the
-    largest: the closed form's conditioning at a double root is sqrt(eps) (1.7e-9 for diag(0.5, 0.5, 1), with
-    trigonometry as without); to 1e-9 where the two least are apart; zero, as PCL gives it, where the scaled
-    determinant is below FLT_EPSILON."""
+    semi-definite matrix (largest eigenvalue 10^log_scale). The eigenvalue equals PCL's trigonometric closed form
+    to 1e-13 of the largest, and numpy's eigh to what that closed form gives: 1e-5 of the largest in general
+    (near a triple root its error grows to eps^(1/3), 5.4e-6 in 20 000 random cases, with trigonometry as without),
+    1e-9 where the two least are apart; zero, as PCL gives it, where the scaled determinant is below FLT_EPSILON."""
     q, _ = np.linalg.qr(np.array(entries).reshape(3, 3) + 1e-3 * np.eye(3))
     lam = np.sort(np.array(spread + [1.0])) * 10.0**log_scale
     m = (q * lam) @ q.T
     m = (m + m.T) / 2.0
     w, e = np.linalg.eigh(m)
     got = _eigen33_of(m)
+    assert abs(got[0] - _trigonometric_root(m)) <= 1e-13 * w[2]
     if abs(np.linalg.det(m / np.abs(m).max())) < np.finfo(np.float32).eps:
         assert got[0] == 0.0  # PCL's computeRoots2: a determinant below FLT_EPSILON makes one root zero
         return
-    assert abs(got[0] - w[0]) <= 1e-7 * w[2]
+    assert abs(got[0] - w[0]) <= 1e-5 * w[2]
     if w[1] - w[0] > 1e-3 * w[2]:
         assert abs(got[0] - w[0]) <= 1e-9 * w[2]
         assert abs(abs(np.dot(got[1:], e[:, 0])) - 1.0) <= 1e-6
