@@ -6,9 +6,10 @@ depth noise on), rendered from the env once and cached in ``--cache`` (default
 Prints medians and ratios to baselines measured in the same run:
 
 * segmentation Hz per stage and per segmenter (SupervoxelSegmenter thesis defaults, the equal-tuning
-  choice at the thesis's seed, tuned, tuned with the single-camera transform, PlaneClusterSegmenter,
-  RegionGrowingSegmenter), with WOv against the
-  ground truth; ratio to the plane + cluster baseline and to the thesis's 0.402 Hz;
+  choice at the thesis's seed, tuned, tuned with the single-camera transform, PlaneClusterSegmenter and
+  RegionGrowingSegmenter with their defaults and their equal-tuning choices), with WOv against the ground
+  truth (plane + cluster's also over 8 RANSAC seeds); ratio to the plane + cluster baseline (its defaults) and
+  to the thesis's 0.402 Hz;
 * VFH ms per segment, ``compute_vfh_batch`` on the frame's segments and on random 1000-point segments,
   against a plain float64 numpy VFH (same formulas, not PCL's rounding);
 * VFH match query ms for 50 queries, k = 6, at 10^3 / 10^4 / 10^5 stored descriptors (real segment
@@ -39,6 +40,7 @@ from perception.segmentation import (  # noqa: E402
     PlaneClusterSegmenter,
     RegionGrowingSegmenter,
     SupervoxelSegmenter,
+    baseline_preset,
     segmenter_preset,
 )
 from perception.vfh import N_BINS, VFH_COMPONENTS, compute_vfh_batch  # noqa: E402
@@ -48,6 +50,10 @@ TUNED = segmenter_preset("tuned")
 # scripts/quality_protocol.py's choice for the merging with the thesis's supervoxels (seed 0.75): the one that
 # reaches PCL's LCCP on this frame (tests/test_segmentation_quality.py)
 EQUAL_TUNING_075 = segmenter_preset("equal_tuning_seed_075")
+RANSAC_SEEDS = 8  # plane + cluster scored over this many RANSAC seeds as well
+# the baselines' choices under the same protocol (scripts/quality_protocol.py --baselines)
+PLANE_CLUSTER_TUNED = baseline_preset("plane_cluster_equal_tuning")
+REGION_GROWING_TUNED = baseline_preset("region_growing_equal_tuning")
 
 
 def _median_s(fn: Callable[[], object], repeats: int) -> float:
@@ -91,7 +97,9 @@ def bench_segmentation(cloud, gt: np.ndarray, repeats: int, rng: np.random.Gener
         "supervoxel, tuned": SupervoxelSegmenter(**TUNED),
         "supervoxel, tuned + single-camera transform": SupervoxelSegmenter(**TUNED, use_single_camera_transform=True),
         "baseline plane + cluster": PlaneClusterSegmenter(rng=rng),
+        "baseline plane + cluster, equal tuning": PlaneClusterSegmenter(**PLANE_CLUSTER_TUNED, rng=rng),
         "baseline region growing": RegionGrowingSegmenter(),
+        "baseline region growing, equal tuning": RegionGrowingSegmenter(**REGION_GROWING_TUNED),
     }
     print(f"\nsegmentation of {len(cloud)} points (median of {repeats}):")
     medians: dict[str, float] = {}
@@ -109,8 +117,18 @@ def bench_segmentation(cloud, gt: np.ndarray, repeats: int, rng: np.random.Gener
         labels = seg.segment(cloud.points, cloud.colors)
         m = segmentation_metrics(gt, np.asarray(labels, np.int64))
         n_seg = int(np.unique(labels[labels >= 0]).size)
+        spread = ""
+        if isinstance(seg, PlaneClusterSegmenter):  # RANSAC: the score depends on its random draws
+            kept = seg.rng
+            w = []
+            for s in range(RANSAC_SEEDS):
+                seg.rng = np.random.default_rng(s)
+                w.append(segmentation_metrics(gt, np.asarray(seg.segment(cloud.points, cloud.colors), np.int64)).wov)
+            seg.rng = kept
+            spread = (f"  (RANSAC seeds 0-{RANSAC_SEEDS - 1}: WOv {np.mean(w):.3f} +- {np.std(w):.3f}, "
+                      f"{min(w):.3f}-{max(w):.3f})")
         print(f"  {name:<46} {t * 1e3:8.1f} ms  {1 / t:6.2f} Hz  WOv {m.wov:.3f}  F {m.fscore:.3f}  "
-              f"{n_seg} segments")
+              f"{n_seg} segments{spread}")
         if stages:
             for key in stages[0]:
                 v = float(np.median([s[key] for s in stages[1:] or stages]))

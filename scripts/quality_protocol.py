@@ -16,6 +16,12 @@ is scored on the reference frame:
 * PCL 1.13 ``LCCPSegmentation``: concavity tolerance 5 / 10 / 15 / 20 / 30 deg x k-factor 0 / 1 x
   smoothness check off / on (``scripts/pcl/lccp_grid.cpp``).
 
+With ``--baselines`` the two baselines (``perception.segmentation.baselines``, no supervoxels) get the same
+protocol over grids of their own (``BASELINE_GRIDS``): region growing's voxel size x k x smoothness x curvature
+thresholds, plane + cluster's voxel size x plane distance x cluster tolerance x planes x RANSAC iterations (its
+RANSAC seeded 0 on every frame). Their defaults, set on noise-free frames, are far from their best on D435
+frames (region growing: WOv 0.02 on the reference frame).
+
 It also scores each of the 9 frames by the choice made on the other 8 (leave one out), for a view beyond
 the one frame. PCL is not a dependency. With ``--pcl-bin`` (the built ``lccp_grid``) the script writes each frame as a
 PCD and runs it once per frame and seed; its label files stay in ``--out``/pcl, so a later run needs no
@@ -50,9 +56,10 @@ from reference_experiment import HELDOUT_POSES, render_env_frames, write_json  #
 from perception.evaluation import segmentation_metrics  # noqa: E402
 from perception.pcd import write_pcd  # noqa: E402
 from perception.pointcloud import PointCloud, from_rgbd  # noqa: E402
-from perception.segmentation import SupervoxelSegmenter  # noqa: E402
+from perception.segmentation import PlaneClusterSegmenter, RegionGrowingSegmenter, SupervoxelSegmenter  # noqa: E402
 
-__all__ = ["SEEDS", "OUR_GRID", "PCL_GRID", "our_scores", "pcl_scores", "choose", "leave_one_out", "main"]
+__all__ = ["BASELINE_GRIDS", "SEEDS", "OUR_GRID", "PCL_GRID", "baseline_key", "baseline_scores", "choose",
+           "choose_flat", "leave_one_out", "main", "our_scores", "pcl_scores"]
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "tests" / "data" / "seg_reference_frame.npz"
@@ -63,6 +70,14 @@ OUR_GRID = tuple({"threshold": t, "rgb_color_space": r, "convexity_criterion": c
                  for t, r, c, m in itertools.product((0.1, 0.2, 0.3), (False, True), (False, True), MODES))
 PCL_GRID = tuple({"concavity_tolerance": t, "k_factor": k, "smoothness_check": s}
                  for t, k, s in itertools.product((5, 10, 15, 20, 30), (0, 1), (0, 1)))
+BASELINE_GRIDS = {
+    "region growing": (RegionGrowingSegmenter, tuple(
+        {"voxel_size": v, "k_neighbours": k, "smoothness_threshold_deg": t, "curvature_threshold": c}
+        for v, k, t, c in itertools.product((0.02, 0.03, 0.04), (15, 30), (6.0, 12.0, 20.0), (0.05, 0.2, 1.0)))),
+    "plane + cluster": (PlaneClusterSegmenter, tuple(
+        {"voxel_size": v, "distance_threshold": d, "cluster_tolerance": c, "max_planes": m, "iterations": i}
+        for v, d, c, m, i in itertools.product((0.02, 0.04), (0.02, 0.04), (0.04, 0.08), (4, 8), (200, 1000)))),
+}
 MAX_DEPTH = 4.0
 
 
@@ -87,6 +102,10 @@ def our_key(p: dict) -> str:
 
 def pcl_key(p: dict) -> str:
     return f"c{p['concavity_tolerance']}_k{p['k_factor']}_s{p['smoothness_check']}"
+
+
+def baseline_key(p: dict) -> str:
+    return " ".join(f"{k}={v}" for k, v in p.items())
 
 
 def segmenter_params(seed: float, p: dict) -> dict:
@@ -138,6 +157,17 @@ def our_scores(frame: dict[str, np.ndarray], seed: float) -> dict[str, float]:
     return scores
 
 
+def baseline_scores(frame: dict[str, np.ndarray], name: str) -> dict[str, float]:
+    """WOv of every grid point of one baseline (``BASELINE_GRIDS[name]``; plane + cluster's RANSAC seeded 0)."""
+    cls, grid = BASELINE_GRIDS[name]
+    scores = {}
+    for p in grid:
+        rng = {"rng": np.random.default_rng(0)} if cls is PlaneClusterSegmenter else {}
+        labels = cls(**p, **rng).segment(frame["points"], frame["colors"])
+        scores[baseline_key(p)] = segmentation_metrics(frame["gt"], labels).wov
+    return scores
+
+
 def _read_labels(path: Path, n: int) -> np.ndarray:
     if not path.exists():
         raise FileNotFoundError(f"PCL labels {path} are missing (run with --pcl-bin)")
@@ -186,6 +216,14 @@ def choose(table: dict[str, dict[float, dict[str, float]]], tuning: list[str], e
             "per_seed": per_seed}
 
 
+def choose_flat(table: dict[str, dict[str, float]], tuning: list[str], evaluation: str = "ref") -> dict:
+    """``choose`` for a side without seeds: the grid point of highest mean tuning WOv, scored on ``evaluation``."""
+    means = {k: float(np.mean([table[f][k] for f in tuning])) for k in table[tuning[0]]}
+    k = max(means, key=means.get)
+    return {"params": k, "tuning_mean": means[k], "ref": table[evaluation][k],
+            "per_frame": {f: table[f][k] for f in table}}
+
+
 def leave_one_out(ours: dict, pcl: dict) -> dict:
     """Each frame (the tuning ones and the evaluation one) scored by both sides' choice on the other 8."""
     out = {}
@@ -206,7 +244,7 @@ def _read_cache(path: Path) -> dict:
         return {}
 
 
-def _plot(path: Path, chosen: dict[str, dict]) -> None:
+def _plot(path: Path, chosen: dict[str, dict], baselines: dict[str, dict] | None = None) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -217,6 +255,9 @@ def _plot(path: Path, chosen: dict[str, dict]) -> None:
         s = sorted(c["per_seed"])
         ax.plot(s, [c["per_seed"][x]["tuning_mean"] for x in s], "-o", color=colour, label=f"{name}: tuning mean")
         ax.plot(s, [c["per_seed"][x]["ref"] for x in s], "--s", color=colour, label=f"{name}: evaluation frame")
+    for (name, c), colour in zip((baselines or {}).items(), ("tab:green", "tab:purple"), strict=False):
+        ax.axhline(c["tuning_mean"], color=colour, ls="-", lw=1, label=f"{name} (no seed): tuning mean")
+        ax.axhline(c["ref"], color=colour, ls="--", lw=1, label=f"{name}: evaluation frame")
     ax.set_xlabel("seed_resolution (m); other parameters: best tuning mean at that seed")
     ax.set_ylabel("weighted overlap")
     ax.grid(alpha=0.3)
@@ -235,6 +276,8 @@ def main(argv: list[str] | None = None) -> dict:
                     help="off: noise-free tuning frames, scored on tests/data/seg_env_frame.npz (the env's "
                          "default pose, reset(seed=0))")
     ap.add_argument("--pcl-bin", type=Path, default=None, help="built scripts/pcl/lccp_grid.cpp")
+    ap.add_argument("--baselines", action="store_true",
+                    help="also tune the region growing and plane + cluster baselines (BASELINE_GRIDS)")
     args = ap.parse_args(argv)
     if args.pcl_bin is not None and not args.pcl_bin.is_file():
         ap.error(f"--pcl-bin: no such file {args.pcl_bin}")
@@ -265,6 +308,18 @@ def main(argv: list[str] | None = None) -> dict:
                 entry["pcl"], entry["pcl_code"] = got, pcl_code
                 write_json(cached, entry)
             pcl[name][seed] = entry["pcl"]
+    baselines: dict[str, dict[str, dict[str, float]]] = {}
+    if args.baselines:
+        base_code = code_fingerprint(*OUR_CODE)
+        for name in tqdm(list(frames), desc="baselines"):
+            cached = args.out / "cache" / f"{name}_baselines.json"
+            entry = _read_cache(cached)
+            for side, (_, grid) in BASELINE_GRIDS.items():
+                if set(entry.get(side, ())) != {baseline_key(p) for p in grid} or entry.get("code") != base_code:
+                    entry = {} if entry.get("code") != base_code else entry
+                    entry[side], entry["code"] = baseline_scores(frames[name], side), base_code
+                    write_json(cached, entry)
+                baselines.setdefault(side, {})[name] = entry[side]
     tuning = [f for f in frames if f != "ref"]
     chosen = {"ours (Verdoja et al. merging)": choose(ours, tuning)}
     if pcl is not None:
@@ -282,6 +337,16 @@ def main(argv: list[str] | None = None) -> dict:
     for name, c in chosen.items():
         x = c["per_seed"][SEEDS[-1]]
         print(f"  {name:<30} {x['params']}: tuning mean {x['tuning_mean']:.4f}, reference frame {x['ref']:.4f}")
+    chosen_baselines = {side: choose_flat(table, tuning) for side, table in baselines.items()}
+    if chosen_baselines:
+        print("baselines, chosen the same way (defaults in brackets):")
+    for side, c in chosen_baselines.items():
+        cls = BASELINE_GRIDS[side][0]
+        default = segmentation_metrics(frames["ref"]["gt"], cls().segment(frames["ref"]["points"],
+                                                                          frames["ref"]["colors"])).wov
+        print(f"  {side:<30} {c['params']}: tuning mean {c['tuning_mean']:.4f}, reference frame {c['ref']:.4f} "
+              f"(defaults {default:.4f})")
+        c["ref_defaults"] = default
     loo = None
     if pcl is not None:
         loo = leave_one_out(ours, pcl)
@@ -292,9 +357,9 @@ def main(argv: list[str] | None = None) -> dict:
     summary = {"command": " ".join(sys.argv), "depth_noise": noise, "tuning_frames": tuning, "seeds": list(SEEDS),
                "chosen": {k: {**v, "per_seed": {str(s): x for s, x in v["per_seed"].items()}}
                           for k, v in chosen.items()},
-               "leave_one_out": loo, "seconds": time.perf_counter() - t0}
+               "baselines": chosen_baselines, "leave_one_out": loo, "seconds": time.perf_counter() - t0}
     write_json(args.out / "summary.json", summary)
-    _plot(args.out / "wov_by_seed.png", chosen)
+    _plot(args.out / "wov_by_seed.png", chosen, chosen_baselines)
     print(f"wrote {args.out / 'summary.json'} and {args.out / 'wov_by_seed.png'}")
     return summary
 

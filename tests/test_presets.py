@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import pytest
 
-from perception.segmentation import PRESET_NAMES, SupervoxelSegmenter, segmenter_preset
+from perception.segmentation import (
+    BASELINE_PRESET_NAMES,
+    PRESET_NAMES,
+    PlaneClusterSegmenter,
+    RegionGrowingSegmenter,
+    SupervoxelSegmenter,
+    baseline_preset,
+    segmenter_preset,
+)
 
 
 @pytest.mark.parametrize("name", PRESET_NAMES)
@@ -25,3 +33,19 @@ def test_thesis_preset_is_the_defaults_and_presets_are_copies() -> None:
 def test_unknown_preset_names_the_known_ones() -> None:
     with pytest.raises(ValueError, match="unknown segmenter preset 'tunde'; known: thesis, tuned"):
         segmenter_preset("tunde")
+
+
+@pytest.mark.parametrize("name", BASELINE_PRESET_NAMES)
+def test_every_baseline_preset_builds_its_segmenter(name: str) -> None:
+    cls = RegionGrowingSegmenter if name.startswith("region_growing") else PlaneClusterSegmenter
+    kw = baseline_preset(name)
+    seg = cls(**kw)
+    for key, value in kw.items():
+        assert getattr(seg, key) == value
+    kw["voxel_size"] = 1.0
+    assert baseline_preset(name)["voxel_size"] != 1.0  # a copy
+
+
+def test_unknown_baseline_preset_names_the_known_ones() -> None:
+    with pytest.raises(ValueError, match="unknown baseline preset 'rg'; known: region_growing_equal_tuning"):
+        baseline_preset("rg")

@@ -1,4 +1,5 @@
-"""scripts/quality_protocol.py: the choice on the tuning frames, PCL label files, our grid on a small cloud."""
+"""scripts/quality_protocol.py: the choice on the tuning frames, PCL label files, our grid and the baselines' on a
+small cloud."""
 
 from __future__ import annotations
 
@@ -56,6 +57,33 @@ def test_our_grid_scores_equal_the_segmenter_with_those_parameters() -> None:
     for p in (qp.OUR_GRID[0], qp.OUR_GRID[-1], qp.OUR_GRID[17]):
         labels = SupervoxelSegmenter(**qp.segmenter_params(0.3, p)).segment(frame["points"], frame["colors"])
         assert scores[qp.our_key(p)] == segmentation_metrics(frame["gt"], labels).wov
+
+
+def test_choose_flat_takes_the_best_tuning_mean() -> None:
+    table = {"a": {"p": 0.9, "q": 0.2}, "b": {"p": 0.3, "q": 0.8}, "c": {"p": 0.8, "q": 0.3},
+             "ref": {"p": 0.1, "q": 1.0}}  # the reference frame never enters the choice
+    c = qp.choose_flat(table, ["a", "b", "c"])
+    assert c["params"] == "p" and c["tuning_mean"] == pytest.approx(2 / 3) and c["ref"] == 0.1
+    assert c["per_frame"] == {"a": 0.9, "b": 0.3, "c": 0.8, "ref": 0.1}
+
+
+@pytest.mark.parametrize("side", list(qp.BASELINE_GRIDS))
+def test_baseline_grid_scores_equal_the_segmenter_with_those_parameters(side: str, monkeypatch) -> None:
+    pts, cols, lab = shelf_scene(np.random.default_rng(0))
+    ok = np.isfinite(pts).all(axis=1)
+    frame = {"points": pts[ok].astype(np.float32), "colors": cols[ok], "gt": lab[ok].astype(np.int64)}
+    cls, grid = qp.BASELINE_GRIDS[side]
+    grid = grid[:1] + grid[len(grid) // 2:len(grid) // 2 + 1] + grid[-1:]  # its ends and middle: all scored alike
+    monkeypatch.setitem(qp.BASELINE_GRIDS, side, (cls, grid))
+    scores = qp.baseline_scores(frame, side)
+    assert set(scores) == {qp.baseline_key(p) for p in grid} and len(scores) == len(grid)
+    assert len({round(v, 6) for v in scores.values()}) > 1  # the grid's parameters change the result
+    from perception.evaluation import segmentation_metrics
+
+    extra = {"rng": np.random.default_rng(0)} if cls is qp.PlaneClusterSegmenter else {}
+    p = grid[-1]
+    labels = cls(**p, **extra).segment(frame["points"], frame["colors"])
+    assert scores[qp.baseline_key(p)] == segmentation_metrics(frame["gt"], labels).wov
 
 
 def test_leave_one_out_scores_each_frame_by_the_choice_on_the_others() -> None:

@@ -45,7 +45,13 @@ import pytest
 
 from perception.evaluation import segmentation_metrics
 from perception.pointcloud import from_rgbd
-from perception.segmentation import SupervoxelSegmenter, segmenter_preset
+from perception.segmentation import (
+    PlaneClusterSegmenter,
+    RegionGrowingSegmenter,
+    SupervoxelSegmenter,
+    baseline_preset,
+    segmenter_preset,
+)
 
 DATA = Path(__file__).parent / "data" / "seg_env_frame.npz"
 REFERENCE = Path(__file__).parent / "data" / "seg_reference_frame.npz"
@@ -75,6 +81,10 @@ REF_OURS_TUNED_WOV = 0.700638
 # 0.538657 here: below its example defaults' REF_PCL_LCCP_WOV).
 EQUAL_TUNING_SEED_075 = segmenter_preset("equal_tuning_seed_075")  # threshold 0.1, RGB, manual lambda 0.5
 REF_OURS_TUNED_075_WOV = 0.591957
+# The baselines under the same protocol (scripts/quality_protocol.py --baselines), scored here: region growing
+# 0.5632 (its defaults, set on noise-free frames: 0.0219), plane + cluster with RANSAC seeded 0: 0.5449 (0.2811).
+REF_REGION_GROWING_TUNED_WOV = 0.563226
+REF_PLANE_CLUSTER_TUNED_WOV = 0.544916
 
 
 def _cloud(f: np.lib.npyio.NpzFile, depth_m: np.ndarray) -> dict[str, np.ndarray]:
@@ -258,3 +268,13 @@ def test_equal_tuning_at_the_thesis_seed_reaches_pcl_lccp_on_the_reference_frame
     ours = segmentation_metrics(f["gt"], labels).wov
     assert ours >= REF_OURS_TUNED_075_WOV - 1e-6  # regression guard
     assert ours >= REF_PCL_LCCP_WOV  # LCCP's own choice at 0.75 scores lower here (0.538657)
+
+
+def test_baselines_under_equal_tuning_keep_their_overlap_on_the_reference_frame(reference_frame) -> None:
+    """Regression guard: the baselines' protocol choices, far above their defaults on this noisy frame."""
+    f = reference_frame
+    rg = RegionGrowingSegmenter(**baseline_preset("region_growing_equal_tuning")).segment(f["points"], f["colors"])
+    pc = PlaneClusterSegmenter(**baseline_preset("plane_cluster_equal_tuning"), rng=np.random.default_rng(0)).segment(
+        f["points"], f["colors"])
+    assert segmentation_metrics(f["gt"], rg).wov >= REF_REGION_GROWING_TUNED_WOV - 1e-6
+    assert segmentation_metrics(f["gt"], pc).wov >= REF_PLANE_CLUSTER_TUNED_WOV - 1e-6
