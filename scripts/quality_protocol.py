@@ -206,10 +206,8 @@ def choose(table: dict[str, dict[float, dict[str, float]]], tuning: list[str], e
     per-seed bests."""
     per_seed = {}
     for seed in SEEDS:
-        keys = table[tuning[0]][seed]
-        means = {k: float(np.mean([table[f][seed][k] for f in tuning])) for k in keys}
-        k = max(means, key=means.get)
-        per_seed[seed] = {"params": k, "tuning_mean": means[k], "ref": table[evaluation][seed][k]}
+        c = choose_flat({f: table[f][seed] for f in table}, tuning, evaluation)
+        per_seed[seed] = {"params": c["params"], "tuning_mean": c["tuning_mean"], "ref": c["ref"]}
     seed = max(per_seed, key=lambda s: per_seed[s]["tuning_mean"])
     best = per_seed[seed]
     return {"seed_resolution": seed, **best, "per_frame": {f: table[f][seed][best["params"]] for f in table},
@@ -217,7 +215,7 @@ def choose(table: dict[str, dict[float, dict[str, float]]], tuning: list[str], e
 
 
 def choose_flat(table: dict[str, dict[str, float]], tuning: list[str], evaluation: str = "ref") -> dict:
-    """``choose`` for a side without seeds: the grid point of highest mean tuning WOv, scored on ``evaluation``."""
+    """The grid point of highest mean tuning WOv (of a side without seeds, or of one seed), scored on ``evaluation``."""
     means = {k: float(np.mean([table[f][k] for f in tuning])) for k in table[tuning[0]]}
     k = max(means, key=means.get)
     return {"params": k, "tuning_mean": means[k], "ref": table[evaluation][k],
