@@ -4,14 +4,17 @@
 matches the frame's segments against every segment seen before in the episode (a store that grows by
 each processed frame; cleared on reset). Ground truth is not used.
 
-Cost: the pipeline runs on the CPU in the env's process. Measured on 640x480 D435 frames of a rack
-(top camera, within 4 m; scripts/reference_experiment.py, one core of the shared development machine):
-about 2.3-2.9 s per camera and frame with depth noise on (the noisy surfaces fill more voxels) and
-0.4-0.7 s without (segmentation, then the 1 cm grid, normals and VFH per segment); matching about 1 ms.
-That is 10-90x slower than the env's 30 Hz control rate: use ``every`` to run it on every n-th step
-only (between runs the last result is repeated), a smaller camera resolution, or a nearer ``max_depth``.
-The store adds 308 float32 (1.2 kB) per segment; ``max_stored`` caps it (oldest dropped first); its
-:class:`VFHIndex` is rebuilt on each processed frame (about 0.08 s at 10^4, 1.4 s at 10^5 stored descriptors).
+Cost: the pipeline runs on the CPU in the env's process. Measured on 640x480 D435 frames (top camera, within
+4 m, one core of the shared development machine; ``scripts/bench_wrapper.py``, BENCHMARKS.md): about 0.3 s
+per camera and frame with depth noise on along the patrol (the segmentation ~0.07 s, then the 1 cm grid,
+normals and VFH per segment ~0.23 s; 0.55 s on the reference experiment's rack) and about 0.1 s without.
+That is 3-15x slower than the env's 30 Hz control rate: use ``every`` to run it on every n-th step only
+(between runs the last result is repeated), a smaller camera resolution, or a nearer ``max_depth``.
+The store adds 308 float32 (1.2 kB) per segment; ``max_stored`` caps it (oldest dropped first). It is a
+:class:`~perception.descriptor_store.DescriptorStore`, indexed as it grows: matching a frame's 16 segments
+against it takes about 5 / 6 / 17 ms at 10^3 / 10^4 / 10^5 stored descriptors (``scripts/bench_store.py``;
+an index rebuilt per frame took 16 / 121 / 2 160 ms), with now and then a frame that re-indexes a large run
+(up to about 2 s at 10^5).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from perception.matching import VFHIndex
+from perception.descriptor_store import DescriptorStore
 from perception.pipeline import (
     FrameSegments,
     PipelineConfig,
@@ -103,8 +106,7 @@ class PerceptionObservation(gym.Wrapper):
         self._clear()
 
     def _clear(self) -> None:
-        self._desc = np.zeros((0, 308), np.float32)
-        self._ids = np.zeros(0, np.int64)
+        self._store = DescriptorStore(308, self.max_stored)  # descriptors and ids, indexed as they come
         self._xyz = np.zeros((0, 3))
         self._surf_pts = np.zeros((0, 3))  # surface samples of the stored segments (overlap gate only)
         self._surf_rows = np.zeros(0, np.int64)  # their store row
@@ -116,7 +118,7 @@ class PerceptionObservation(gym.Wrapper):
     @property
     def stored(self) -> int:
         """Segments in the store."""
-        return int(self._ids.size)
+        return len(self._store)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
@@ -156,20 +158,21 @@ class PerceptionObservation(gym.Wrapper):
                                               self.config, self._camera_pose(cam, odom))))
         cfg = self.config
         gated = cfg.gate_radius > 0 or cfg.overlap_radius > 0
-        index = VFHIndex(self._desc, self._ids) if self._ids.size and not gated else None
+        index = None if gated else self._store
+        desc, ids = self._store.descriptors, self._store.ids
         if cfg.overlap_radius > 0:
-            stored = (self._desc, self._ids, self._xyz, (self._surf_pts, self._surf_rows))
+            stored = (desc, ids, self._xyz, (self._surf_pts, self._surf_rows))
         elif cfg.gate_radius > 0:
-            stored = (self._desc, self._ids, self._xyz)
+            stored = (desc, ids, self._xyz)
         else:
-            stored = (self._desc, self._ids)
+            stored = (desc, ids)
         new_desc, new_ids, new_xyz, new_surf = [], [], [], []
-        row0 = self._ids.size
+        n_stored = row0 = len(self._store)
         for cam, fr in frames:
             m = len(fr)
             gids = np.arange(self._next_id, self._next_id + m, dtype=np.int64)
             self._next_id += m
-            if self._ids.size and m:
+            if n_stored and m:
                 res = match_segments(fr, stored, cfg, index)
                 best, near, dist = res.best, res.neighbours, res.distances
             else:
@@ -205,8 +208,7 @@ class PerceptionObservation(gym.Wrapper):
                 new_surf.append((sp, sl + row0))
             row0 += m
         cut = max(0, row0 - self.max_stored)  # the oldest rows fall out of the store
-        self._desc = np.concatenate([self._desc, *new_desc])[cut:]
-        self._ids = np.concatenate([self._ids, *new_ids])[cut:]
+        self._store.add(np.concatenate(new_desc), np.concatenate(new_ids))  # evicts the same oldest rows
         self._xyz = np.concatenate([self._xyz, *new_xyz])[cut:]
         if new_surf or cut:
             pts = np.concatenate([self._surf_pts, *(sp for sp, _ in new_surf)])

@@ -225,8 +225,10 @@ def _insert(best_d, best_r, dist, r):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _try_row(qd, qg, Xc, perm, inv, u, pdist, dc, begin, stride, p, acc, best_d, best_r):  # pragma: no cover
+def _try_row(qd, qg, Xc, perm, inv, u, pdist, dc, begin, stride, p, acc, best_d, best_r, min_row):  # pragma: no cover
     # Row p (its chunks 0 and 1 summed in acc) against the k best so far; returns 1 if its exact distance ran.
+    if perm[p] < min_row:  # left out (an evicted row of a store)
+        return 0
     k = best_d.size
     thr = best_d[k - 1]
     t32 = _thr32(thr)
@@ -246,7 +248,7 @@ def _try_row(qd, qg, Xc, perm, inv, u, pdist, dc, begin, stride, p, acc, best_d,
 
 # fastmath only for the inline float32 partial sums; _exact (a call) sums strictly, the rest compares.
 @njit(cache=True, nogil=True, fastmath=_F32)
-def _scan(qd, qg, Xc, perm, inv, u, pdist, dc, begin, end, best_d, best_r, buf0):  # pragma: no cover
+def _scan(qd, qg, Xc, perm, inv, u, pdist, dc, begin, end, best_d, best_r, buf0, min_row):  # pragma: no cover
     k = best_d.size
     thr0 = best_d[k - 1]
     _lb32_first(qg, Xc, begin, end, buf0, _thr32(thr0), pdist, dc, thr0 * (1.0 + _REL_SLACK) + _ABS_SLACK)
@@ -262,7 +264,8 @@ def _scan(qd, qg, Xc, perm, inv, u, pdist, dc, begin, end, best_d, best_r, buf0)
                     i0 = i
             acc = buf0[i0]
             buf0[i0] = np.nan
-            full += _try_row(qd, qg, Xc, perm, inv, u, pdist, dc, begin, stride, begin + i0, acc, best_d, best_r)
+            full += _try_row(qd, qg, Xc, perm, inv, u, pdist, dc, begin, stride, begin + i0, acc, best_d, best_r,
+                             min_row)
     thr = np.inf
     t32 = np.float32(np.inf)
     for p in range(begin, end):
@@ -271,6 +274,8 @@ def _scan(qd, qg, Xc, perm, inv, u, pdist, dc, begin, end, best_d, best_r, buf0)
             t32 = _thr32(thr)
         acc = buf0[p - begin]
         if not acc <= t32:  # float32 partial sums, heaviest bins first (nan: done above)
+            continue
+        if perm[p] < min_row:
             continue
         piv = dc - pdist[p]
         if piv * piv > thr * (1.0 + _REL_SLACK) + _ABS_SLACK:  # triangle inequality around the centroid
@@ -299,9 +304,9 @@ def _scan(qd, qg, Xc, perm, inv, u, pdist, dc, begin, end, best_d, best_r, buf0)
 
 
 @njit(cache=True, nogil=True)
-def _visit(g, u, qd, qg, Xc, perm, inv, pdist, dc, gstart, gend, best_d, best_r, buf0):  # pragma: no cover
+def _visit(g, u, qd, qg, Xc, perm, inv, pdist, dc, gstart, gend, best_d, best_r, buf0, min_row):  # pragma: no cover
     # (A per-bin box bound per group pruned under 10% of the groups visited here and cost more than it saved.)
-    return _scan(qd, qg, Xc, perm, inv, u, pdist, dc, gstart[g], gend[g], best_d, best_r, buf0)
+    return _scan(qd, qg, Xc, perm, inv, u, pdist, dc, gstart[g], gend[g], best_d, best_r, buf0, min_row)
 
 
 @njit(cache=True, nogil=True)
@@ -316,7 +321,7 @@ def _in_order(qcache, stamp, u, qi, q32, order):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def _search(Q, Xc, perm, order, inv, bounds, pdist, glo, ghi, gcen, grad, gstart, gend, gsup,
-            slo, shi, scen, srad, sfirst, k, out_rows, out_dist):  # pragma: no cover - compiled
+            slo, shi, scen, srad, sfirst, k, min_row, out_rows, out_dist):  # pragma: no cover - compiled
     nb = bounds.size - 1
     d = Q.shape[1]
     ng = gstart.size
@@ -359,7 +364,7 @@ def _search(Q, Xc, perm, order, inv, bounds, pdist, glo, ghi, gcen, grad, gstart
             if gdc[g] < gdc[g0]:
                 g0 = g
         qg = _in_order(qcache, stamp, u0, qi, q32, order)
-        full += _visit(g0, u0, qd, qg, Xc, perm, inv, pdist, gdc[g0], gstart, gend, best_d, best_r, buf0)
+        full += _visit(g0, u0, qd, qg, Xc, perm, inv, pdist, gdc[g0], gstart, gend, best_d, best_r, buf0, min_row)
         lim = best_d[k - 1] * (1.0 + _REL_SLACK) + _ABS_SLACK
         m = 0
         for u in range(ns):
@@ -387,7 +392,7 @@ def _search(Q, Xc, perm, order, inv, bounds, pdist, glo, ghi, gcen, grad, gstart
             g = cand[by_bound[i]]
             qg = _in_order(qcache, stamp, gsup[g], qi, q32, order)
             full += _visit(g, gsup[g], qd, qg, Xc, perm, inv, pdist, gdc[g], gstart, gend, best_d, best_r,
-                           buf0)
+                           buf0, min_row)
         for t in range(k):
             if best_r[t] == big:
                 out_rows[qi, t] = -1
@@ -557,10 +562,16 @@ class VFHIndex:
             return n // 2, np.argpartition(key, n // 2)
         return mid, np.argsort(side, kind="stable")
 
-    def query_rows(self, descriptors: np.ndarray, k: int = 6) -> tuple[np.ndarray, np.ndarray]:
-        """Return the k nearest stored *rows* (Q, k) int64 and distances (Q, k); -1 / inf pad beyond N."""
+    def query_rows(self, descriptors: np.ndarray, k: int = 6, *, min_row: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Return the k nearest stored *rows* (Q, k) int64 and distances (Q, k); -1 / inf pad beyond N.
+
+        Rows below ``min_row`` are left out (the evicted oldest rows of a :class:`DescriptorStore`); the bounds
+        stay valid for the others, so the result is that of an index over rows ``min_row:`` alone.
+        """
         if not isinstance(k, int | np.integer) or isinstance(k, bool) or k < 1:
             raise ValueError(f"k must be a positive integer, got {k!r}")
+        if not isinstance(min_row, int | np.integer) or isinstance(min_row, bool) or min_row < 0:
+            raise ValueError(f"min_row must be an integer >= 0, got {min_row!r}")
         Q = _check_descriptors(descriptors, "descriptors", self.dim)
         rows = np.full((Q.shape[0], int(k)), -1, np.int64)
         dist = np.full((Q.shape[0], int(k)), np.inf)
@@ -570,7 +581,8 @@ class VFHIndex:
             self.last_full = int(
                 _search(Q, self._Xc, self._perm, self._order, self._inv, self._bounds,
                         self._pdist, self._glo, self._ghi, self._gcen, self._grad, self._gstart, self._gend,
-                        self._gsup, self._slo, self._shi, self._scen, self._srad, self._sfirst, int(k), rows, dist)
+                        self._gsup, self._slo, self._shi, self._scen, self._srad, self._sfirst, int(k), int(min_row),
+                        rows, dist)
             )
             rows[by_super], dist[by_super] = rows.copy(), dist.copy()
         return rows, dist

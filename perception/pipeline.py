@@ -26,6 +26,7 @@ from typing import Protocol
 import numpy as np
 from scipy.spatial import cKDTree
 
+from perception.descriptor_store import DescriptorStore
 from perception.label_stats import cell_means, compact_labels, segment_stats
 from perception.matching import DEFAULT_THRESHOLD, VFHIndex, chi_square
 from perception.pointcloud import PointCloud, from_rgbd
@@ -271,19 +272,20 @@ def _knn_rows(dist: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def match_segments(query: FrameSegments | np.ndarray, stored: FrameSegments | tuple[np.ndarray, ...],
-                   config: PipelineConfig | None = None, index: VFHIndex | None = None) -> MatchResult:
+                   config: PipelineConfig | None = None, index: VFHIndex | DescriptorStore | None = None
+                   ) -> MatchResult:
     """k nearest stored segments of each query segment; best accepted within ``threshold`` (and mutual).
 
     ``query`` is a frame or a (Q, 308) descriptor array; ``stored`` a frame or ``(descriptors (M, 308),
     ids (M,)[, world centroids (M, 3)[, surface]])``, ``surface`` = (points, rows) as :func:`segment_surface`
     gives (rows index the stored descriptors). ``index``, if given, must be ``VFHIndex(descriptors, ids)`` of
-    the same stored rows (to reuse it). Mutual: the query must also be the nearest query of its best
-    stored descriptor. With ``gate_radius`` > 0 the query must be a frame with a pose and the stored rows
-    need world centroids; candidates are then the stored segments whose centroid lies within the radius
-    of the query's (world frame). With ``overlap_radius`` > 0 the query must be a frame with a pose and the
-    stored side a frame with a pose or carry a surface, and candidates must share >= ``min_overlap`` of
-    their surface (:func:`surface_overlap`). Gated distances are computed exactly (brute force over the
-    candidates).
+    the same stored rows or a :class:`~perception.descriptor_store.DescriptorStore` holding them (to reuse it).
+    Mutual: the query must also be the nearest query of its best stored descriptor. With ``gate_radius`` > 0
+    the query must be a frame with a pose and the stored rows need world centroids; candidates are then the
+    stored segments whose centroid lies within the radius of the query's (world frame). With
+    ``overlap_radius`` > 0 the query must be a frame with a pose and the stored side a frame with a pose or
+    carry a surface, and candidates must share >= ``min_overlap`` of their surface (:func:`surface_overlap`).
+    Gated distances are computed exactly (brute force over the candidates).
     """
     cfg = config or PipelineConfig()
     q = np.asarray(query.descriptors if isinstance(query, FrameSegments) else query)
@@ -340,11 +342,12 @@ def match_segments(query: FrameSegments | np.ndarray, stored: FrameSegments | tu
     neigh = np.where(rows >= 0, s_ids[np.maximum(rows, 0)], -1)
     ok = (rows[:, 0] >= 0) & (dist[:, 0] <= cfg.threshold)
     if cfg.mutual and ok.any():
+        best_rows = rows[ok, 0]
         if gated:
-            back = _knn_rows(D.T, 1)[0][:, 0]
-        else:
-            back = VFHIndex(q, np.arange(q.shape[0])).query_rows(s_desc, k=1)[0][:, 0]
-        ok &= back[np.maximum(rows[:, 0], 0)] == np.arange(q.shape[0])
+            back = _knn_rows(D[:, best_rows].T, 1)[0][:, 0]
+        else:  # the nearest query of each best stored row only (not of every stored row)
+            back = VFHIndex(q, np.arange(q.shape[0])).query_rows(np.asarray(s_desc)[best_rows], k=1)[0][:, 0]
+        ok[ok] = back == np.flatnonzero(ok)
     best = np.where(ok, neigh[:, 0], -1)
     return MatchResult(neigh.astype(np.int64), dist.astype(np.float64), best.astype(np.int64))
 

@@ -134,7 +134,7 @@ def test_store_across_sessions_only_when_asked():
         assert env.stored > first and np.count_nonzero(obs["matches_top"] >= 0) >= 3
         _, info = env.reset(seed=1, options=POSE)  # a new run: empty again, then only this frame
         assert env.stored == len(info["perception"]["top"]["segment_ids"]) > 0
-        assert env._ids.min() == 0
+        assert env._store.ids.min() == 0
     finally:
         env.close()
     with pytest.raises(ValueError, match="across_sessions"):

@@ -8,6 +8,7 @@ import functools
 import numpy as np
 import pytest
 
+from perception.descriptor_store import DescriptorStore
 from perception.matching import VFHIndex, brute_force_query, chi_square
 from perception.pipeline import (
     FrameSegments,
@@ -165,6 +166,37 @@ def test_match_segments_equals_brute_force_and_applies_threshold_and_mutual():
         match_segments(query, (stored[:3], ids[:3]), PipelineConfig(), index=index)
     with pytest.raises(ValueError, match="shape"):
         match_segments(query[:, :10], (stored, ids))
+
+
+def test_mutual_matches_follow_their_definition_with_an_index_a_store_or_a_gate():
+    """Mutual: the query's nearest stored row has that query as its own nearest query (ties: lower rows), checked
+    against full distance matrices; only the best rows are asked back, not the whole store."""
+    rng = np.random.default_rng(11)
+    base = rng.gamma(1.0, 1.0, (12, N_BINS))
+    stored = (base[rng.integers(0, 12, 300)] * rng.gamma(8.0, 1 / 8.0, (300, N_BINS))).astype(np.float32)
+    stored[7] = stored[3]  # a tie between stored rows
+    query = (base[rng.integers(0, 12, 25)] * rng.gamma(8.0, 1 / 8.0, (25, N_BINS))).astype(np.float32)
+    query[4] = query[9]  # a tie between queries
+    ids = np.arange(1000, 1300)
+    D = chi_square(query, stored)
+    fwd = np.lexsort((np.broadcast_to(np.arange(300), D.shape), D), axis=1)[:, 0]
+    back = np.lexsort((np.broadcast_to(np.arange(25), D.T.shape), D.T), axis=1)[:, 0]
+    want = np.where(back[fwd] == np.arange(25), ids[fwd], -1)
+    assert 0 < np.count_nonzero(want >= 0) < 25
+    cfg = PipelineConfig(mutual=True, threshold=1e9)
+    store = DescriptorStore(N_BINS, tail_size=40)
+    for i in range(0, 300, 16):
+        store.add(stored[i:i + 16], ids[i:i + 16])
+    for index in (None, VFHIndex(stored, ids), store):
+        np.testing.assert_array_equal(match_segments(query, (stored, ids), cfg, index).best, want)
+    # gated: every candidate allowed (a radius beyond the scene) gives the same; distances from the gate's path
+    pose = np.eye(4)
+    empty = PointCloud.empty()
+    q_frame = FrameSegments(empty, np.zeros(0, np.int64), np.arange(25), query, np.full(25, 10),
+                            rng.random((25, 3)), pose)
+    gated = match_segments(q_frame, (stored, ids, rng.random((300, 3))),
+                           dataclasses.replace(cfg, gate_radius=10.0))
+    np.testing.assert_array_equal(gated.best, want)
 
 
 def test_match_segments_gate_keeps_only_nearby_candidates():
