@@ -8,6 +8,7 @@ import pytest
 
 import lt_env  # noqa: F401
 from lt_env.wrappers_perception import PerceptionObservation
+from perception.matching import VFHIndex
 from perception.pipeline import PipelineConfig
 from perception.segmentation import SupervoxelSegmenter
 
@@ -97,6 +98,35 @@ def test_position_gate_uses_odometry():
         assert obs["odom"][0] > 0.05
         assert np.count_nonzero(obs["matches_top"] >= 0) >= 3
         assert np.all(np.isfinite(info["perception"]["top"]["centroids"]))
+    finally:
+        env.close()
+
+
+def test_capped_store_matches_only_the_newest_segments():
+    """With ``max_stored`` the store holds the newest segments' ids, and each frame's neighbours are the k nearest
+    of exactly those (the store's indexed runs against an index over the live rows built afresh)."""
+    base = gym.make("LTWarehouse-v0", width=160, height=120, cameras=["top"], depth_noise=False)
+    env = PerceptionObservation(base, SupervoxelSegmenter(seed_resolution=0.2, threshold=0.1), CFG, max_stored=50)
+    try:
+        env.reset(seed=0, options=POSE)
+        seen = len(env.step(np.array([0.0, 0.0, 0.0]))[4]["perception"]["top"]["segment_ids"])
+        assert seen > 0
+        evicted = False
+        for _ in range(5):
+            desc, ids = env._store.descriptors.copy(), env._store.ids.copy()
+            index = VFHIndex(desc, ids)
+            _, _, _, _, info = env.step(np.array([0.3, 0.0, 0.2]))
+            p = info["perception"]["top"]
+            new = env._store.ids[-len(p["segment_ids"]):] if len(p["segment_ids"]) else ids[:0]
+            np.testing.assert_array_equal(new, p["segment_ids"])
+            assert env.stored == min(50, len(ids) + len(new))
+            evicted |= len(ids) + len(new) > 50
+            np.testing.assert_array_equal(env._store.ids, np.arange(int(new.max()) + 1 - env.stored, new.max() + 1))
+            rows = env._store.descriptors[-len(new):]  # the frame's descriptors, as stored
+            want_ids, want_dist = index.query(rows, CFG.k)
+            np.testing.assert_array_equal(p["neighbours"], want_ids)
+            np.testing.assert_array_equal(p["distances"], want_dist)
+        assert evicted
     finally:
         env.close()
 
