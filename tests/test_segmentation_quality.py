@@ -28,7 +28,8 @@ code (Verdoja et al., github.com/fverdoja/Fast-3D-Pointcloud-Segmentation, the c
 (threshold 0.2, CIELAB, adaptive lambda); on the reference frame with the defaults (authors_labels), with
 (rgb, convexity, adapt, equalize) = (1, 0, 0, 1) (authors_equalized_labels) and with the equal-tuning presets
 (seed 0.25, threshold 0.1, convexity, adaptive: authors_tuned_labels; threshold 0.1, RGB, manual lambda 0.5:
-authors_tuned_075_labels).
+authors_tuned_075_labels); authors_nan_guard_labels and authors_nan_guard_convex_labels: the reference frame's
+defaults and convexity variant from that code with the NaN guard ours has (the three edits in the program's header).
 
 The noisy variant adds D435-like axial noise to that depth (sigma = z^2 * 0.1 px / (f * 0.05 m) with f the
 stereo focal length at 87 deg over 640 px; seed 0; rounded to mm), written out here so that it does not
@@ -116,7 +117,8 @@ def reference_frame() -> dict[str, np.ndarray]:
             "pcl_lccp": f["pcl_lccp_labels"][v, u].astype(np.int64),
             "pcl_lccp_tuned": f["pcl_lccp_tuned_labels"][v, u].astype(np.int64),
             **{key: f[f"{key}_labels"][v, u].astype(np.int64) - 1
-               for key in ("authors", "authors_equalized", "authors_tuned", "authors_tuned_075")}}
+               for key in ("authors", "authors_equalized", "authors_tuned", "authors_tuned_075", "authors_nan_guard",
+                           "authors_nan_guard_convex")}}
 
 
 @pytest.fixture(scope="module")
@@ -220,6 +222,21 @@ def test_authors_code_merges_nothing_where_a_normal_is_nan(reference_frame) -> N
     assert np.isfinite(info.merge.lambda_used) and info.merge.n_merges > 0
 
 
+def test_authors_code_with_a_nan_guard_merges_as_ours_on_the_reference_frame(reference_frame) -> None:
+    """The authors' code with NaN distances left out of its lambda mean and NaN-weighted pairs never merged (the
+    guard ours has) gives our regions with the thesis's merging values on the quality goal's frame: the shortfall
+    against PCL's LCCP there (0.4360 and 0.4145 against 0.5389) is the thesis's own pipeline's."""
+    f = reference_frame
+    for key, kw, wov in (("authors_nan_guard", {}, 0.4360), ("authors_nan_guard_convex", {"convexity_criterion": True},
+                                                              0.4145)):
+        labels = SupervoxelSegmenter(**kw).segment(f["points"], f["colors"])
+        assert _agreement(labels, f[key]) >= 0.999, key  # measured 0.9999 (30 and 28 regions each side)
+        theirs = segmentation_metrics(f["gt"], f[key]).wov
+        assert theirs == pytest.approx(wov, abs=1e-4), key
+        assert segmentation_metrics(f["gt"], labels).wov >= theirs - 1e-3, key
+        assert theirs < REF_PCL_LCCP_WOV
+
+
 @pytest.mark.xfail(strict=True, reason="goal not reached: WOv 0.6090 (defaults) / 0.6091 (convexity) vs PCL SV+LCCP "
                                        "0.6109 on this frame (the thesis's own pipeline, PCL + the authors' merging "
                                        "code: 0.6086 / 0.6088); strict: remove this mark once it passes")
@@ -242,7 +259,8 @@ def test_reference_frame_pcl_labels_and_supervoxels(reference_frame) -> None:
 
 @pytest.mark.xfail(strict=True, reason="not reached with the thesis's merging values: WOv 0.4360 (defaults) / 0.4145 "
                                        "(convexity) vs PCL SV+LCCP 0.5389 on the noisy reference frame (the floor: IoU "
-                                       "0.725 vs 0.866; the authors' merging code merges nothing here, 0.2141); "
+                                       "0.725 vs 0.866; the authors' merging code merges nothing here, 0.2141, and "
+                                       "with our NaN guard gives our 0.4360 / 0.4145); "
                                        "reached under equal tuning (tests below); strict: remove this "
                                        "mark once it passes")
 def test_merging_reaches_pcl_lccp_on_the_reference_frame(reference_frame) -> None:

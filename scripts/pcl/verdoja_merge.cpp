@@ -13,6 +13,10 @@
 //     -I/usr/include/pcl-1.13 -I/usr/include/eigen3 -I/usr/include/opencv4 -lpcl_segmentation -lpcl_io \
 //     -lpcl_common -lpcl_octree -lpcl_kdtree -lpcl_search -lpcl_features -lpcl_filters -lopencv_core \
 //     -lopencv_imgproc
+// NaN-guard variant (authors_nan_guard* in tests/data/seg_reference_frame.npz): the guard perception's merging has,
+// in $F3D/src/clustering.cpp: init_weights inserts a delta into deltas_c / deltas_g only if it is not NaN and a
+// weight into w_new only if it is not NaN; merge inserts a recomputed weight into new_map only if it is not NaN.
+// (Without it, one NaN normal makes the adaptive lambda NaN and the code merges nothing.)
 // Run: verdoja_merge in.pcd out.txt seed_resolution threshold [rgb convexity criterion lambda]
 //   criterion: 0 manual lambda, 1 adaptive lambda (default), 2 equalisation; rgb, convexity: 0 or 1.
 // Writes one region per input point, one per line (0 = no supervoxel; regions numbered 1.. in the authors'
