@@ -1,13 +1,14 @@
 """A growing store of descriptors, matched exactly against everything seen so far (re-identification over a run).
 
-Rows are kept in the order they were added, in one buffer that grows by doubling; beyond ``max_stored`` the
-oldest are evicted first. A query gives what :class:`~perception.matching.VFHIndex` over the live rows would
-give (the same neighbours and distances, ties to the older row) without building an index per addition:
+Rows are kept in the order they were added, in one buffer (the live rows moved to its start when it is full,
+into one 1.5x their number if need be); beyond ``max_stored`` the oldest are evicted first. A query gives what
+:class:`~perception.matching.VFHIndex` over the live rows would give (the same neighbours and distances, ties
+to the older row) without building an index per addition:
 
 - the newest rows (fewer than ``tail_size``) are searched by brute force;
-- the older ones are covered by a few indexes over consecutive runs of rows, each more than twice the size of
+- the older ones are covered by a few indexes over consecutive runs of rows, each at least twice the size of
   the next newer one (the logarithmic method of Bentley and Saxe): a full tail becomes an index, and an index
-  that grows to half its older neighbour's size is merged with it. Each row is indexed O(log n) times in all;
+  that grows past half its older neighbour's size is merged with it. Each row is indexed O(log n) times in all;
 - evicted rows are left out of their index's queries (``VFHIndex.query_rows(min_row=...)``) until half of it
   is gone; then it is rebuilt from the rest.
 
@@ -133,7 +134,7 @@ class DescriptorStore:
 
     def _settle(self) -> None:
         """Evicted runs dropped, a half-evicted oldest run rebuilt, a full tail indexed, runs merged until each
-        is more than twice the size of the next newer one."""
+        is at least twice the size of the next newer one."""
         self._runs = [r for r in self._runs if r[1] > self._lo]
         self._tail = max(self._tail, self._lo)
         if self._runs and 2 * (self._lo - self._runs[0][0]) >= self._runs[0][1] - self._runs[0][0]:
