@@ -5,11 +5,11 @@ depth noise on), rendered from the env once and cached in ``--cache`` (default
 ``out/bench_reference_frame.npz``); ``--synthetic`` uses ``shelf_scene`` instead (no env).
 Prints medians and ratios to baselines measured in the same run:
 
-* segmentation Hz per stage and per segmenter (SupervoxelSegmenter thesis defaults, the equal-tuning
-  choice at the thesis's seed, tuned, tuned with the single-camera transform, PlaneClusterSegmenter and
-  RegionGrowingSegmenter with their defaults and their equal-tuning choices), with WOv against the ground
-  truth (plane + cluster's also over 8 RANSAC seeds); ratio to the plane + cluster baseline (its defaults) and
-  to the thesis's 0.402 Hz;
+* segmentation Hz per stage and per segmenter, timed in interleaved rounds (SupervoxelSegmenter thesis
+  defaults, the equal-tuning choice at the thesis's seed, tuned, tuned with the single-camera transform,
+  PlaneClusterSegmenter and RegionGrowingSegmenter with their defaults and their equal-tuning choices), with
+  WOv against the ground truth (plane + cluster's also over 8 RANSAC seeds); ratio to the plane + cluster
+  baseline (its defaults) and to the thesis's 0.402 Hz;
 * VFH ms per segment, ``compute_vfh_batch`` on the frame's segments and on random 1000-point segments,
   against a plain float64 numpy VFH (same formulas, not PCL's rounding);
 * VFH match query ms for 50 queries, k = 6, at 10^3 / 10^4 / 10^5 stored descriptors (real segment
@@ -101,19 +101,23 @@ def bench_segmentation(cloud, gt: np.ndarray, repeats: int, rng: np.random.Gener
         "baseline region growing": RegionGrowingSegmenter(),
         "baseline region growing, equal tuning": RegionGrowingSegmenter(**REGION_GROWING_TUNED),
     }
-    print(f"\nsegmentation of {len(cloud)} points (median of {repeats}):")
-    medians: dict[str, float] = {}
-    for name, seg in segmenters.items():
-        stages: list[dict[str, float]] = []
-
-        def run(seg=seg, stages=stages) -> np.ndarray:
-            labels = seg.segment(cloud.points, cloud.colors)
+    print(f"\nsegmentation of {len(cloud)} points (median of {repeats}, the segmenters interleaved):")
+    # interleaved rounds: every segmenter sees the same phases of the shared machine, so the ratios compare like
+    # with like (a segmenter timed alone in a slow minute would look slow against the others)
+    times: dict[str, list[float]] = {name: [] for name in segmenters}
+    stages: dict[str, list[dict[str, float]]] = {name: [] for name in segmenters}
+    for seg in segmenters.values():
+        seg.segment(cloud.points, cloud.colors)  # warm-up (JIT compile / cache load)
+    for _ in range(repeats):
+        for name, seg in segmenters.items():
+            t0 = time.perf_counter()
+            seg.segment(cloud.points, cloud.colors)
+            times[name].append(time.perf_counter() - t0)
             if isinstance(seg, SupervoxelSegmenter):
-                stages.append(dict(seg.last_timings))
-            return labels
-
-        t = _median_s(run, repeats)
-        medians[name] = t
+                stages[name].append(dict(seg.last_timings))
+    medians: dict[str, float] = {name: float(np.median(v)) for name, v in times.items()}
+    for name, seg in segmenters.items():
+        t = medians[name]
         labels = seg.segment(cloud.points, cloud.colors)
         m = segmentation_metrics(gt, np.asarray(labels, np.int64))
         n_seg = int(np.unique(labels[labels >= 0]).size)
@@ -129,10 +133,9 @@ def bench_segmentation(cloud, gt: np.ndarray, repeats: int, rng: np.random.Gener
                       f"{min(w):.3f}-{max(w):.3f})")
         print(f"  {name:<46} {t * 1e3:8.1f} ms  {1 / t:6.2f} Hz  WOv {m.wov:.3f}  F {m.fscore:.3f}  "
               f"{n_seg} segments{spread}")
-        if stages:
-            for key in stages[0]:
-                v = float(np.median([s[key] for s in stages[1:] or stages]))
-                print(f"      {key:<12} {v * 1e3:8.1f} ms  ({1 / v if v > 0 else float('inf'):8.1f} Hz)")
+        for key in stages[name][0] if stages[name] else ():
+            v = float(np.median([st[key] for st in stages[name]]))
+            print(f"      {key:<12} {v * 1e3:8.1f} ms  ({1 / v if v > 0 else float('inf'):8.1f} Hz)")
     base = medians["baseline plane + cluster"]
     print("  ratios (speed vs plane + cluster baseline, same run; vs the thesis's 0.402 Hz):")
     for name, t in medians.items():
