@@ -14,7 +14,9 @@ The store adds 308 float32 (1.2 kB) per segment; ``max_stored`` caps it (oldest 
 :class:`~perception.descriptor_store.DescriptorStore`, indexed as it grows: matching a frame's 16 segments
 against it takes about 5 / 6 / 17 ms at 10^3 / 10^4 / 10^5 stored descriptors (``scripts/bench_store.py``;
 an index rebuilt per frame took 16 / 121 / 2 160 ms), with now and then a frame that re-indexes a large run
-(up to about 2 s at 10^5).
+(up to about 2 s at 10^5). With the overlap gate the store also keeps each segment's surface samples and their
+box; the gate sees only the samples of the segments whose box comes near the frame's (15 / 68 ms at 10^4 /
+5 x 10^4 stored segments of 150 samples, against 73 / 359 ms when it tested every sample).
 """
 
 from __future__ import annotations
@@ -31,8 +33,10 @@ from perception.pipeline import (
     PipelineConfig,
     label_image,
     match_segments,
+    near_surface,
     process_frame,
     segment_surface,
+    surface_boxes,
 )
 from perception.segmentation import SupervoxelSegmenter, segmenter_preset
 
@@ -109,7 +113,9 @@ class PerceptionObservation(gym.Wrapper):
         self._store = DescriptorStore(308, self.max_stored)  # descriptors and ids, indexed as they come
         self._xyz = np.zeros((0, 3))
         self._surf_pts = np.zeros((0, 3))  # surface samples of the stored segments (overlap gate only)
-        self._surf_rows = np.zeros(0, np.int64)  # their store row
+        self._surf_rows = np.zeros(0, np.int64)  # their store row, ascending
+        self._surf_box = np.zeros((0, 6))  # per stored row: its samples' lower and upper corner (empty: inf, -inf)
+        self._surf_count = np.zeros(0, np.int64)  # per stored row: its number of samples
         self._next_id = 0
         self._steps = 0
         self._last: dict[str, np.ndarray] = {}
@@ -161,18 +167,23 @@ class PerceptionObservation(gym.Wrapper):
         index = None if gated else self._store
         desc, ids = self._store.descriptors, self._store.ids
         if cfg.overlap_radius > 0:
-            stored = (desc, ids, self._xyz, (self._surf_pts, self._surf_rows))
+            stored = (desc, ids, self._xyz, (self._surf_pts, self._surf_rows))  # a query frame's own: below
         elif cfg.gate_radius > 0:
             stored = (desc, ids, self._xyz)
         else:
             stored = (desc, ids)
-        new_desc, new_ids, new_xyz, new_surf = [], [], [], []
+        new_desc, new_ids, new_xyz, new_surf, new_box = [], [], [], [], []
         n_stored = row0 = len(self._store)
         for cam, fr in frames:
             m = len(fr)
             gids = np.arange(self._next_id, self._next_id + m, dtype=np.int64)
             self._next_id += m
+            surf = None  # the frame's surface samples (overlap gate, frames with a pose)
+            if cfg.overlap_radius > 0 and fr.pose is not None:
+                surf = segment_surface(fr, cfg.overlap_leaf)
             if n_stored and m:
+                if surf is not None:
+                    stored = (desc, ids, self._xyz, self._near_surface(surf[0], cfg.overlap_radius))
                 res = match_segments(fr, stored, cfg, index)
                 best, near, dist = res.best, res.neighbours, res.distances
             else:
@@ -203,15 +214,22 @@ class PerceptionObservation(gym.Wrapper):
             new_desc.append(fr.descriptors)
             new_ids.append(gids)
             new_xyz.append(xyz)
-            if cfg.overlap_radius > 0 and fr.pose is not None:
-                sp, sl = segment_surface(fr, cfg.overlap_leaf)
+            if cfg.overlap_radius > 0:
+                sp, sl = surf if surf is not None else (np.zeros((0, 3)), np.zeros(0, np.int64))
                 new_surf.append((sp, sl + row0))
+                new_box.append(surface_boxes(sp, sl, m))
             row0 += m
         cut = max(0, row0 - self.max_stored)  # the oldest rows fall out of the store
         self._store.add(np.concatenate(new_desc), np.concatenate(new_ids))  # evicts the same oldest rows
         self._xyz = np.concatenate([self._xyz, *new_xyz])[cut:]
-        if new_surf or cut:
+        if cfg.overlap_radius > 0:
             pts = np.concatenate([self._surf_pts, *(sp for sp, _ in new_surf)])
             rows = np.concatenate([self._surf_rows, *(sl for _, sl in new_surf)])
-            keep = rows >= cut
-            self._surf_pts, self._surf_rows = pts[keep], rows[keep] - cut
+            first = int(np.searchsorted(rows, cut))  # rows ascending: the evicted ones' samples come first
+            self._surf_pts, self._surf_rows = pts[first:], rows[first:] - cut
+            self._surf_box = np.concatenate([self._surf_box, *(b for b, _ in new_box)])[cut:]
+            self._surf_count = np.concatenate([self._surf_count, *(c for _, c in new_box)])[cut:]
+
+    def _near_surface(self, query_pts: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The stored samples that can vote in the overlap gate, with the counts (a box test per stored segment)."""
+        return near_surface((self._surf_pts, self._surf_rows), self._surf_box, self._surf_count, query_pts, radius)

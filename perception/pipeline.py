@@ -44,7 +44,9 @@ __all__ = [
     "process_frame",
     "match_segments",
     "segment_overlap",
+    "near_surface",
     "segment_surface",
+    "surface_boxes",
     "surface_overlap",
     "label_image",
 ]
@@ -209,7 +211,7 @@ def segment_surface(frame: FrameSegments, leaf: float = 0.05) -> tuple[np.ndarra
     return cell_means(pts, np.where(ok, row, -1), lf)
 
 
-def surface_overlap(query: tuple[np.ndarray, np.ndarray], n_query: int, stored: tuple[np.ndarray, np.ndarray],
+def surface_overlap(query: tuple[np.ndarray, np.ndarray], n_query: int, stored: tuple[np.ndarray, ...],
                     n_stored: int, radius: float) -> np.ndarray:
     """(Q, M) share of surface in common of two sets of segment surface samples (:func:`segment_surface`).
 
@@ -217,13 +219,22 @@ def surface_overlap(query: tuple[np.ndarray, np.ndarray], n_query: int, stored: 
     entry (q, m) is the larger of q's share of samples voting for m and m's share voting for q, so a
     segment seen in part (cut by the image border) still overlaps. Only samples within ``radius`` of the
     other side's bounding box can vote, so a large store costs little beyond a bounding-box test.
+    ``stored`` = (points, rows) or (points, rows, sample count per stored segment (M,)): with the counts, the
+    points may be a subset of the stored samples, as long as it holds every one within ``radius`` of the
+    query's bounding box (e.g. the samples of the segments whose own box comes that near); the result is the same.
     """
     r = _positive("radius", radius)
-    (qp, ql), (sp, sl) = query, stored
+    (qp, ql), (sp, sl) = query, stored[:2]
+    if len(stored) == 3:
+        s_tot = np.asarray(stored[2], np.int64)
+        if s_tot.shape != (n_stored,):
+            raise ValueError(f"stored sample counts must have shape ({n_stored},), got {s_tot.shape}")
+    else:
+        s_tot = np.bincount(sl, minlength=n_stored)
     share = np.zeros((n_query, n_stored))
     if qp.shape[0] == 0 or sp.shape[0] == 0:
         return share
-    totals = (np.bincount(ql, minlength=n_query), np.bincount(sl, minlength=n_stored))
+    totals = (np.bincount(ql, minlength=n_query), s_tot)
     near_q = np.all((sp >= qp.min(axis=0) - r) & (sp <= qp.max(axis=0) + r), axis=1)
     sp, sl = sp[near_q], sl[near_q]
     if sp.shape[0] == 0:
@@ -237,6 +248,36 @@ def surface_overlap(query: tuple[np.ndarray, np.ndarray], n_query: int, stored: 
         frac = votes / np.maximum(a_tot, 1)[:, None]
         share = np.maximum(share, frac.T if swap else frac)
     return share
+
+
+def surface_boxes(points: np.ndarray, rows: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per segment 0..m-1 of a set of surface samples (``rows`` ascending, as :func:`segment_surface` gives them):
+    the lower and upper corner of its samples, (m, 6) (no samples: inf, -inf), and their number, (m,)."""
+    rows = np.asarray(rows, np.int64)
+    count = np.bincount(rows, minlength=m)
+    box = np.tile(np.r_[np.full(3, np.inf), np.full(3, -np.inf)], (m, 1))
+    has = np.flatnonzero(count)
+    if has.size:
+        starts = np.r_[0, np.cumsum(count)[:-1]][has]
+        box[has, :3] = np.minimum.reduceat(points, starts, axis=0)
+        box[has, 3:] = np.maximum.reduceat(points, starts, axis=0)
+    return box, count
+
+
+def near_surface(stored: tuple[np.ndarray, np.ndarray], boxes: np.ndarray, counts: np.ndarray,
+                 query_points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The stored samples (``rows`` ascending) of the segments whose box (:func:`surface_boxes`) comes within
+    ``radius`` of the query samples' box, with every stored segment's count: the subset form of
+    :func:`surface_overlap`'s ``stored``, which gives the same shares for a box test per segment, not per sample."""
+    pts, rows = stored
+    if query_points.shape[0] == 0:
+        return pts[:0], rows[:0], counts
+    lo, hi = query_points.min(axis=0) - radius, query_points.max(axis=0) + radius
+    keep = np.flatnonzero(np.all((boxes[:, 3:] >= lo) & (boxes[:, :3] <= hi), axis=1))
+    first = np.searchsorted(rows, keep)
+    n = counts[keep]
+    idx = np.repeat(first - np.cumsum(n) + n, n) + np.arange(int(n.sum()))  # the kept rows' runs, in order
+    return pts[idx], rows[idx], counts
 
 
 def segment_overlap(query: FrameSegments, stored: FrameSegments, radius: float, leaf: float = 0.05) -> np.ndarray:
@@ -278,8 +319,9 @@ def match_segments(query: FrameSegments | np.ndarray, stored: FrameSegments | tu
 
     ``query`` is a frame or a (Q, 308) descriptor array; ``stored`` a frame or ``(descriptors (M, 308),
     ids (M,)[, world centroids (M, 3)[, surface]])``, ``surface`` = (points, rows) as :func:`segment_surface`
-    gives (rows index the stored descriptors). ``index``, if given, must be ``VFHIndex(descriptors, ids)`` of
-    the same stored rows or a :class:`~perception.descriptor_store.DescriptorStore` holding them (to reuse it).
+    gives (rows index the stored descriptors), or with a third array as :func:`surface_overlap` takes it.
+    ``index``, if given, must be ``VFHIndex(descriptors, ids)`` of the same stored rows or a
+    :class:`~perception.descriptor_store.DescriptorStore` holding them (to reuse it).
     Mutual: the query must also be the nearest query of its best stored descriptor. With ``gate_radius`` > 0
     the query must be a frame with a pose and the stored rows need world centroids; candidates are then the
     stored segments whose centroid lies within the radius of the query's (world frame). With

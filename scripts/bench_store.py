@@ -15,7 +15,12 @@ Prints, per store size, the median step of each way, their ratio, the store's sl
 per stored row, and whether both ways gave the same best matches. At the largest size the store runs at its
 cap, evicting the oldest rows.
 
-Usage: ``python scripts/bench_store.py [--sizes 1000 10000 100000] [--frames 7]``.
+Then the overlap gate's step (the reference experiment's best preset): a frame's 16 segments, 150 surface samples
+each within 4 m, against stored segments of 150 samples spread over a 100 x 20 m warehouse; ``surface_overlap``
+over every stored sample (the wrapper's step before) against the samples ``near_surface`` keeps by a box test per
+stored segment, with the same shares.
+
+Usage: ``python scripts/bench_store.py [--sizes 1000 10000 100000] [--frames 7] [--surface-sizes 1000 10000 50000]``.
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from bench_perception import _perturbed, _vfh_shaped  # noqa: E402
 
 from perception.descriptor_store import DescriptorStore  # noqa: E402
 from perception.matching import VFHIndex  # noqa: E402
-from perception.pipeline import PipelineConfig, match_segments  # noqa: E402
+from perception.pipeline import PipelineConfig, match_segments, near_surface, surface_boxes, surface_overlap  # noqa: E402
 
 SEGMENTS = 16  # per frame, as the wrapper's reference frame gives
 CONFIG = PipelineConfig(mutual=True)  # k = 6, threshold 100: the wrapper's matching
@@ -77,10 +82,36 @@ def bench(n: int, frames: int, cap: int, base: np.ndarray, rng: np.random.Genera
           f"{store.runs}; same best matches {same}")
 
 
+def bench_overlap(m: int, frames: int, rng: np.random.Generator, per: int = 150, radius: float = 0.075) -> None:
+    cen = rng.uniform(0, 1, (m, 3)) * [100.0, 20.0, 2.0]
+    sp = (cen[:, None, :] + rng.normal(0, 0.2, (m, per, 3))).reshape(-1, 3)
+    sl = np.repeat(np.arange(m), per)
+    boxes, counts = surface_boxes(sp, sl, m)
+    t_full, t_near, same, kept = [], [], True, []
+    for _ in range(frames):
+        qc = rng.uniform(0, 1, (SEGMENTS, 3)) * [4.0, 3.0, 2.0] + rng.uniform(0, 1, 3) * [96.0, 17.0, 0.0]
+        qp = (qc[:, None, :] + rng.normal(0, 0.2, (SEGMENTS, per, 3))).reshape(-1, 3)
+        ql = np.repeat(np.arange(SEGMENTS), per)
+        t0 = time.perf_counter()
+        full = surface_overlap((qp, ql), SEGMENTS, (sp, sl), m, radius)
+        t_full.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        sub = near_surface((sp, sl), boxes, counts, qp, radius)
+        got = surface_overlap((qp, ql), SEGMENTS, sub, m, radius)
+        t_near.append(time.perf_counter() - t0)
+        same &= bool(np.array_equal(got, full))
+        kept.append(sub[0].shape[0])
+    f, n = float(np.median(t_full)), float(np.median(t_near))
+    print(f"  {m:>7} stored segments ({sp.shape[0]} samples): near_surface + surface_overlap {n * 1e3:8.2f} ms "
+          f"(median {int(np.median(kept))} samples kept), all samples {f * 1e3:8.1f} ms, ratio {f / n:6.1f}x; "
+          f"same shares {same}")
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 10_000, 100_000])
     ap.add_argument("--frames", type=int, default=7, help="timed frames per size")
+    ap.add_argument("--surface-sizes", type=int, nargs="+", default=[1000, 10_000, 50_000])
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
@@ -89,6 +120,9 @@ def main(argv: list[str] | None = None) -> None:
     print(f"matching step of the wrapper: {SEGMENTS} segments a frame, k = {CONFIG.k}, mutual; max_stored {cap}")
     for n in args.sizes:
         bench(n, args.frames, cap, base, rng)
+    print(f"overlap gate: {SEGMENTS} query segments within 4 m, 150 surface samples per segment, radius 0.075 m")
+    for m in args.surface_sizes:
+        bench_overlap(m, args.frames, rng)
 
 
 if __name__ == "__main__":

@@ -131,6 +131,45 @@ def test_capped_store_matches_only_the_newest_segments():
         env.close()
 
 
+def test_overlap_gate_prefilter_changes_nothing():
+    """The store's per-segment boxes pass the overlap gate only the samples that can vote: the same observations
+    as a wrapper that hands the gate every stored sample, also while the oldest segments fall out."""
+    cfg = PipelineConfig(min_segment_points=30, max_depth=4.0, size_component=True, normal_k=10, threshold=1e9,
+                         mutual=True, overlap_radius=0.075, min_overlap=0.3, overlap_leaf=0.05)
+    runs = []
+    for prefilter in (True, False):
+        base = gym.make("LTWarehouse-v0", width=160, height=120, cameras=["top"], depth_noise=False)
+        env = PerceptionObservation(base, SupervoxelSegmenter(seed_resolution=0.2, threshold=0.1), cfg, max_stored=70)
+        if prefilter:
+            dropped = []
+            near = env._near_surface
+
+            def counted(pts, radius, env=env, near=near, dropped=dropped):
+                out = near(pts, radius)
+                dropped.append(len(env._surf_pts) - len(out[0]))
+                return out
+
+            env._near_surface = counted
+        else:
+            env._near_surface = lambda pts, radius, env=env: (env._surf_pts, env._surf_rows)
+        try:
+            out = [env.reset(seed=0, options=POSE)[0]]
+            for a in [[0.0, 0.0, 1.0]] * 5 + [[0.5, 0.0, 0.0], [0.3, 0.3, 0.2]]:  # turning: some stored out of view
+                obs, _, _, _, info = env.step(np.array(a))
+                out.append({**obs, "near": info["perception"]["top"]["neighbours"],
+                            "dist": info["perception"]["top"]["distances"]})
+                assert np.array_equal(env._surf_count, np.bincount(env._surf_rows, minlength=env.stored))
+            runs.append(out)
+        finally:
+            env.close()
+    for a, b in zip(*runs, strict=True):
+        for key in ("matches_top", "match_distance_top", "segment_ids_top", "near", "dist"):
+            if key in a:
+                np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    assert sum(int(np.count_nonzero(o["matches_top"] >= 0)) for o in runs[0]) >= 5
+    assert max(dropped) > 0  # the boxes did leave samples out
+
+
 def test_overlap_gate_keeps_surfaces_in_the_store():
     """With the overlap gate the store carries each segment's surface samples (odometry frame), aligned with
     its rows also when the oldest rows fall out, and the same surface is found again after a short drive."""

@@ -17,10 +17,12 @@ from perception.pipeline import (
     frame_to_cloud,
     label_image,
     match_segments,
+    near_surface,
     process_frame,
     segment_cloud,
     segment_overlap,
     segment_surface,
+    surface_boxes,
     surface_overlap,
 )
 from perception.pointcloud import PointCloud
@@ -303,6 +305,40 @@ def test_stored_surface_gives_the_frames_overlap_and_gate():
     by_store = match_segments(query, (desc, np.array([7, 9]), stored.centroids_world(), (sp, sl)), cfg)
     assert by_frame.best[0] == 1 and by_store.best[0] == 9
     np.testing.assert_array_equal(by_store.distances, by_frame.distances)
+
+
+def test_surface_overlap_takes_the_near_samples_with_the_counts():
+    """Given each stored segment's sample count, the samples of the segments whose box comes within the radius of
+    the query's box give the same shares as all samples; a wrong count array is rejected."""
+    rng = np.random.default_rng(12)
+    m, per = 300, 40
+    cen = rng.uniform(0, 1, (m, 3)) * [20.0, 6.0, 2.0]
+    sp = (cen[:, None, :] + rng.normal(0, 0.15, (m, per, 3))).reshape(-1, 3)
+    sl = np.repeat(np.arange(m), per)
+    drop = rng.random(sp.shape[0]) < 0.3  # segments of different sizes
+    sp, sl = sp[~drop], sl[~drop]
+    for _ in range(5):
+        pick = rng.integers(0, m, 6)
+        qp = (cen[pick][:, None, :] + rng.normal(0, 0.15, (6, per, 3))).reshape(-1, 3)
+        ql = np.repeat(np.arange(6), per)
+        full = surface_overlap((qp, ql), 6, (sp, sl), m, 0.1)
+        lo, hi = qp.min(axis=0) - 0.1, qp.max(axis=0) + 0.1
+        near = np.zeros(m, bool)
+        for r in range(m):
+            own = sp[sl == r]
+            near[r] = own.size > 0 and np.all(own.max(axis=0) >= lo) and np.all(own.min(axis=0) <= hi)
+        keep = near[sl]
+        assert 0 < keep.sum() < keep.size
+        subset = surface_overlap((qp, ql), 6, (sp[keep], sl[keep], np.bincount(sl, minlength=m)), m, 0.1)
+        np.testing.assert_array_equal(subset, full)
+        boxes, counts = surface_boxes(sp, sl, m)
+        got = near_surface((sp, sl), boxes, counts, qp, 0.1)  # the same subset from the boxes
+        np.testing.assert_array_equal(got[0], sp[keep])
+        np.testing.assert_array_equal(got[1], sl[keep])
+        np.testing.assert_array_equal(got[2], np.bincount(sl, minlength=m))
+        assert full.max() > 0
+    with pytest.raises(ValueError, match="sample counts"):
+        surface_overlap((qp, ql), 6, (sp, sl, np.ones(m - 1, np.int64)), m, 0.1)
 
 
 def test_empty_query_gives_empty_result():
