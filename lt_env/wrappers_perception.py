@@ -167,7 +167,7 @@ class PerceptionObservation(gym.Wrapper):
         index = None if gated else self._store
         desc, ids = self._store.descriptors, self._store.ids
         if cfg.overlap_radius > 0:
-            stored = (desc, ids, self._xyz, (self._surf_pts, self._surf_rows))  # a query frame's own: below
+            stored = (desc, ids, self._xyz, (self._surf_pts, self._surf_rows))  # per frame its near samples, below
         elif cfg.gate_radius > 0:
             stored = (desc, ids, self._xyz)
         else:
