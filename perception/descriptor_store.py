@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from perception.matching import VFHIndex, _check_descriptors, chi_square
+from perception.matching import VFHIndex, _check_descriptors, _check_ids, chi_square
 
 __all__ = ["DescriptorStore"]
 
@@ -87,12 +87,7 @@ class DescriptorStore:
     def add(self, descriptors: np.ndarray, ids: np.ndarray) -> None:
         """Append rows (newest last); evicts the oldest beyond ``max_stored``."""
         X = _check_descriptors(descriptors, "descriptors", self.dim)
-        id_arr = np.asarray(ids)
-        if id_arr.shape != (X.shape[0],) or not (np.issubdtype(id_arr.dtype, np.integer) or id_arr.size == 0):
-            raise ValueError(
-                f"ids must be an integer array of shape ({X.shape[0]},), got {id_arr.dtype} {id_arr.shape}")
-        if id_arr.size and id_arr.min() < 0:
-            raise ValueError(f"ids must be non-negative (-1 means 'no match'), got min {id_arr.min()}")
+        id_arr = _check_ids(ids, X.shape[0])
         m = X.shape[0]
         if m == 0:
             return

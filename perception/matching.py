@@ -60,6 +60,16 @@ def _check_descriptors(descriptors: object, name: str, dim: int | None = None) -
     return arr
 
 
+def _check_ids(ids: object, n: int) -> np.ndarray:
+    """(n,) non-negative integer ids as a new int64 array (-1 is reserved for 'no match')."""
+    id_arr = np.asarray(ids)
+    if id_arr.shape != (n,) or not (np.issubdtype(id_arr.dtype, np.integer) or id_arr.size == 0):
+        raise ValueError(f"ids must be an integer array of shape ({n},), got {id_arr.dtype} {id_arr.shape}")
+    if id_arr.size and id_arr.min() < 0:
+        raise ValueError(f"ids must be non-negative (-1 means 'no match'), got min {id_arr.min()}")
+    return id_arr.astype(np.int64)
+
+
 def chi_square(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Chi-square distances between rows of ``a`` (M, D) and rows of ``b`` (N, D) -> (M, N) float64."""
     A = _check_descriptors(a, "a").astype(np.float64)
@@ -443,18 +453,12 @@ class VFHIndex:
         leaf_size: int = 256,
     ):
         X = _check_descriptors(descriptors, "descriptors")
-        id_arr = np.asarray(ids)
-        if id_arr.shape != (X.shape[0],) or not (np.issubdtype(id_arr.dtype, np.integer) or id_arr.size == 0):
-            raise ValueError(
-                f"ids must be an integer array of shape ({X.shape[0]},), got {id_arr.dtype} {id_arr.shape}"
-            )
-        if id_arr.size and id_arr.min() < 0:
-            raise ValueError(f"ids must be non-negative (-1 means 'no match'), got min {id_arr.min()}")
+        id_arr = _check_ids(ids, X.shape[0])
         for name, v in (("block_size", block_size), ("leaf_size", leaf_size)):
             if not isinstance(v, int | np.integer) or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
         self.dim = int(X.shape[1])
-        self.ids = id_arr.astype(np.int64)
+        self.ids = id_arr
         self._bounds = np.unique(np.r_[np.arange(0, self.dim, block_size), self.dim]).astype(np.int64)
         S = _block_sums(X, self._bounds)
         self._build(S, int(leaf_size))
