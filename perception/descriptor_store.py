@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from perception.matching import VFHIndex, _check_descriptors, _check_ids, chi_square
+from perception.matching import VFHIndex, _check_descriptors, _check_ids, brute_force_query
 
 __all__ = ["DescriptorStore"]
 
@@ -160,22 +160,16 @@ class DescriptorStore:
             r, d = ix.query_rows(Q, k, min_row=max(self._lo - a, 0))
             rows.append(np.where(r >= 0, r + a, -1))
             dist.append(d)
-        if self._hi > self._tail and Q.shape[0]:
-            D = chi_square(Q, self._desc[self._tail:self._hi])
-            order = np.argsort(D, axis=1, kind="stable")[:, :k]  # ties: the older (lower) row first
-            rows.append(order + self._tail)
-            dist.append(np.take_along_axis(D, order, axis=1))
-        out_r = np.full((Q.shape[0], k), -1, np.int64)
-        out_d = np.full((Q.shape[0], k), np.inf)
-        if rows:
-            R, D = np.concatenate(rows, axis=1), np.concatenate(dist, axis=1)
-            big = np.where(R >= 0, R, np.iinfo(np.int64).max)
-            order = np.lexsort((big, D), axis=1)[:, :k]
-            R, D = np.take_along_axis(R, order, axis=1), np.take_along_axis(D, order, axis=1)
-            n = R.shape[1]
-            out_r[:, :n] = np.where(np.isfinite(D) & (R >= 0), R - self._lo, -1)
-            out_d[:, :n] = np.where(out_r[:, :n] >= 0, D, np.inf)
-        return out_r, out_d
+        if self._hi > self._tail:
+            r, d = brute_force_query(self._desc[self._tail:self._hi], Q, k)
+            rows.append(np.where(r >= 0, r + self._tail, -1))
+            dist.append(d)
+        if not rows:
+            return np.full((Q.shape[0], k), -1, np.int64), np.full((Q.shape[0], k), np.inf)
+        R, D = np.concatenate(rows, axis=1), np.concatenate(dist, axis=1)
+        order = np.lexsort((np.where(R >= 0, R, np.iinfo(np.int64).max), D), axis=1)[:, :k]  # padding last
+        R, D = np.take_along_axis(R, order, axis=1), np.take_along_axis(D, order, axis=1)
+        return np.where(R >= 0, R - self._lo, -1), D
 
     def query(self, descriptors: np.ndarray, k: int = 6) -> tuple[np.ndarray, np.ndarray]:
         """The ids (Q, k) int64 and chi-square distances (Q, k) of the k nearest live rows (-1 / inf padding)."""
