@@ -24,7 +24,7 @@ from lt_env.scenario import ScenarioError, load_scenario
 from lt_env.sensors.colour_sensor import auto_exposure, colour_noise, noise_by_level, noise_table
 from lt_env.sensors.d435 import StereoDepthNoise, axial_equivalent, depth_noise_for
 from lt_env.sensors.depth_noise import D435DepthNoise, depth_edges
-from lt_env.sensors.kernels import division_magic, motion_blur, positive_min
+from lt_env.sensors.kernels import BLUR_FLOW_TOLERANCE, blur_pad, division_magic, motion_blur, positive_min
 from lt_env.sensors.motion_blur import blur, exposure_motion, moves
 from lt_env.world.materials import LOW_IR_RETURN
 from lt_env.world.spec import world_spec
@@ -339,6 +339,49 @@ def test_colour_noise_off_with_ageing_is_the_axial_models_gaussian_noise():
 # --- colour: motion blur -------------------------------------------------------------------------------------
 
 
+def _exact_flow(intr, R, t, depth, far, cap):
+    """Each pixel's own image motion (du, dv) in the exposure, float32 as the kernel rounds it."""
+    h, w = depth.shape
+    jj, ii = np.meshgrid(np.arange(w), np.arange(h))
+    xt, yt = (jj - intr[2]) / intr[0], (ii - intr[3]) / intr[1]
+    z = np.where(depth > 0, depth.astype(np.float64), far)
+    s = np.einsum("ab,bhw->ahw", R, np.stack([xt, yt, np.ones_like(xt)])) * z + t[:, None, None]
+    front = s[2] > 1e-6
+    du = np.where(front, intr[0] * s[0] / np.where(front, s[2], 1.0) - intr[0] * xt, 0.0)
+    dv = np.where(front, intr[1] * s[1] / np.where(front, s[2], 1.0) - intr[1] * yt, 0.0)
+    n = np.hypot(du, dv)
+    f = np.where(n > cap, cap / np.maximum(n, 1e-300), 1.0)
+    return (du * f).astype(np.float32), (dv * f).astype(np.float32)
+
+
+def _blurred_with_flow(rgb, depth, intr, R, t, cap, prefix_fill=None):
+    """The kernel's output and the flow it blurred each pixel with."""
+    h, w = depth.shape
+    prefix = np.empty((h, w + 1 + 2 * blur_pad(cap)), np.uint64)
+    if prefix_fill is not None:
+        prefix[:] = prefix_fill
+    flow = np.full((h, w, 2), np.nan, np.float32)
+    out = motion_blur(rgb, depth, intr, R, t, 10.0, cap, prefix, flow)
+    return out, flow[..., 0], flow[..., 1]
+
+
+def _assert_flow_is_faithful(du, dv, exact_du, exact_dv):
+    """Every pixel's flow within BLUR_FLOW_TOLERANCE px of its own; returns the fraction of pixels that took
+    their tile's shared flow rather than their own."""
+    err = np.hypot(du.astype(np.float64) - exact_du, dv.astype(np.float64) - exact_dv)
+    assert err.max() <= BLUR_FLOW_TOLERANCE + 1e-6, err.max()
+    return float(np.mean(err > 0))
+
+
+def _scene_depth(rng, h, w):
+    """A floor-like ramp, a near box (a depth step the translation resolves) and a hole of no return."""
+    depth = np.linspace(1.0, 6.0, h, dtype=np.float32)[:, None].repeat(w, axis=1)
+    depth[h // 4: h // 2, w // 3: w // 2] = 0.4
+    depth[3 * h // 4:, : w // 5] = 0.0
+    depth[rng.random((h, w)) < 0.002] = 0.0
+    return depth
+
+
 @nb.njit
 def _blur_by_samples(rgb, du, dv):
     """The blur's definition, one sample per pixel step along the motion (the kernel sums runs instead)."""
@@ -350,15 +393,13 @@ def _blur_by_samples(rgb, du, dv):
             hor = abs(a) >= abs(b)
             md, cd = (a, b) if hor else (b, a)
             m = int(np.rint(abs(md)))
-            if m == 0:
-                out[i, j] = rgb[i, j]
-                continue
             sign = 1 if md > 0 else -1
             tot = np.zeros(nc)
             cnt = 0
             for k in range(m + 1):
                 main = (j if hor else i) - sign * k
-                cr = min(max(int(np.floor((i if hor else j) + 0.5 - k * cd / m)), 0), (h if hor else w) - 1)
+                cr = (i if hor else j) + int(np.floor(0.5 - k * cd / max(m, 1)))  # the nearest line, halves up
+                cr = min(max(cr, 0), (h if hor else w) - 1)
                 if 0 <= main < (w if hor else h):
                     ii, jj = (cr, main) if hor else (main, cr)
                     for c in range(nc):
@@ -373,21 +414,21 @@ def _blur_by_samples(rgb, du, dv):
 def test_motion_blur_is_the_mean_along_each_pixels_motion():
     rng = np.random.default_rng(1)
     h, w = 60, 80
-    Ks = np.array([[75.0, 0, 40.3], [0, 75.0, 30.1], [0, 0, 1]])
-    intr = np.array([Ks[0, 0], Ks[1, 1], Ks[0, 2], Ks[1, 2]])
-    jj, ii = np.meshgrid(np.arange(w), np.arange(h))
-    xt, yt = (jj - intr[2]) / intr[0], (ii - intr[3]) / intr[1]
-    for _ in range(6):
+    intr = np.array([75.0, 75.0, 40.3, 30.1])
+    shared = []
+    for k in range(6):
         rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
-        depth = rng.uniform(0.5, 6.0, (h, w)).astype(np.float32)
-        depth[rng.random((h, w)) < 0.1] = 0.0
-        R, t = Rotation.from_rotvec(rng.normal(0, 0.05, 3)).as_matrix(), rng.normal(0, 0.05, 3)
-        z = np.where(depth > 0, depth.astype(np.float64), 10.0)
-        s = np.einsum("ab,bhw->ahw", R, np.stack([xt, yt, np.ones_like(xt)])) * z + t[:, None, None]
-        du, dv = intr[0] * s[0] / s[2] - intr[0] * xt, intr[1] * s[1] / s[2] - intr[1] * yt
-        f = np.where(np.hypot(du, dv) > 64.0, 64.0 / np.maximum(np.hypot(du, dv), 1e-9), 1.0)
-        expect = _blur_by_samples(rgb, (du * f).astype(np.float32), (dv * f).astype(np.float32))
-        assert np.array_equal(motion_blur(rgb, depth, intr, R, t, 10.0, 64.0, np.empty((h, w + 1), np.uint64)), expect)
+        if k % 2:
+            depth = rng.uniform(0.5, 6.0, (h, w)).astype(np.float32)
+            depth[rng.random((h, w)) < 0.1] = 0.0
+        else:
+            depth = _scene_depth(rng, h, w)
+        R = Rotation.from_rotvec(rng.normal(0, 0.05 if k % 2 else 0.01, 3)).as_matrix()
+        t = rng.normal(0, 0.05, 3) if k % 2 else rng.normal(0, 0.002, 3)
+        got, du, dv = _blurred_with_flow(rgb, depth, intr, R, t, 64.0)
+        shared.append(_assert_flow_is_faithful(du, dv, *_exact_flow(intr, R, t, depth, 10.0, 64.0)))
+        assert np.array_equal(got, _blur_by_samples(rgb, du, dv))
+    assert max(shared) > 0.3 and min(shared) < 0.05  # both kinds of tile are exercised
 
 
 @nb.njit
@@ -402,68 +443,85 @@ def _blur_by_runs(rgb, du, dv):
             hor = abs(a) >= abs(b)
             md, cd = (a, b) if hor else (b, a)
             m = int(np.rint(abs(md)))
-            main0, cross0 = (j, i + 0.5) if hor else (i, j + 0.5)
+            main0, cross0 = (j, i) if hor else (i, j)
             n_main, n_cross = (w, h) if hor else (h, w)
             sign = 1 if md > 0 else -1
             slope = cd / max(m, 1)
-            first, last = int(np.floor(cross0)), int(np.floor(cross0 - m * slope))
-            step = -1 if last < first else 1
+            last = int(np.floor(0.5 - m * slope))  # the last sample's line, relative to the pixel's
+            step = -1 if last < 0 else 1
             tot = np.zeros(nc, dtype=np.int64)
-            cnt, k0, line = 0, 0, first
-            while m > 0:
-                if line == last:
+            cnt, k0, rel = 0, 0, 0
+            while True:
+                if rel == last:
                     k1 = m
                 else:
-                    edge = line if step < 0 else line + 1
-                    k1 = min(int(np.floor((cross0 - edge) / slope)), m)
-                    if step > 0 and cross0 - k1 * slope == edge:
+                    edge = rel if step < 0 else rel + 1
+                    k1 = min(int(np.floor((0.5 - edge) / slope)), m)
+                    if step > 0 and 0.5 - k1 * slope == edge:
                         k1 -= 1
                     k1 = max(k1, k0 - 1)
                 for k in range(k0, k1 + 1):
                     p = main0 - sign * k
                     if 0 <= p < n_main:
-                        cl = min(max(line, 0), n_cross - 1)
+                        cl = min(max(cross0 + rel, 0), n_cross - 1)
                         ii, jj = (cl, p) if hor else (p, cl)
                         for c in range(nc):
                             tot[c] += rgb[ii, jj, c]
                         cnt += 1
-                if line == last:
+                if rel == last:
                     break
                 k0 = k1 + 1
-                line += step
+                rel += step
             for c in range(nc):
-                out[i, j, c] = rgb[i, j, c] if cnt == 0 else (tot[c] + cnt // 2) // cnt
+                out[i, j, c] = (tot[c] + cnt // 2) // cnt
     return out
 
 
 def test_motion_blur_kernel_equals_the_run_by_run_sum_on_any_motion_and_layout():
-    """Mostly horizontal and mostly vertical motions, long ones (up to the cap), a strided view as input."""
+    """Mostly horizontal and mostly vertical motions, long ones (up to the cap), a strided view as input, tiles
+    that share a flow and tiles that take each pixel's own; the flow used is each pixel's within the
+    tolerance."""
     rng = np.random.default_rng(7)
     h, w = 48, 64
     intr = np.array([60.0, 61.0, 31.7, 23.2])
-    jj, ii = np.meshgrid(np.arange(w), np.arange(h))
-    xt, yt = (jj - intr[2]) / intr[0], (ii - intr[3]) / intr[1]
+    shared = []
     for k in range(12):
         rgba = rng.integers(0, 256, (h, w, 4), dtype=np.uint8)
         rgb = rgba[:, :, :3]  # as a render's: a view of its RGBA buffer
-        depth = rng.uniform(0.2, 6.0, (h, w)).astype(np.float32)
-        depth[rng.random((h, w)) < 0.1] = 0.0
+        if k % 2:
+            depth = rng.uniform(0.2, 6.0, (h, w)).astype(np.float32)
+            depth[rng.random((h, w)) < 0.1] = 0.0
+        else:
+            depth = _scene_depth(rng, h, w)
         R = Rotation.from_rotvec(rng.normal(0, (0.02, 0.1, 0.4)[k % 3], 3)).as_matrix()
-        t = rng.normal(0, 0.1, 3)
+        t = rng.normal(0, 0.1, 3) if k % 4 else np.zeros(3)
         cap = (64.0, 8.0, 200.0)[k % 3]
-        z = np.where(depth > 0, depth.astype(np.float64), 10.0)
-        s = np.einsum("ab,bhw->ahw", R, np.stack([xt, yt, np.ones_like(xt)])) * z + t[:, None, None]
-        front = s[2] > 1e-6
-        du = np.where(front, intr[0] * s[0] / np.where(front, s[2], 1.0) - intr[0] * xt, 0.0)
-        dv = np.where(front, intr[1] * s[1] / np.where(front, s[2], 1.0) - intr[1] * yt, 0.0)
-        n = np.hypot(du, dv)
-        f = np.where(n > cap, cap / np.maximum(n, 1e-300), 1.0)
-        du32, dv32 = (du * f).astype(np.float32), (dv * f).astype(np.float32)
-        assert (np.abs(dv32) > np.abs(du32)).any() or k % 3 == 0
-        got = motion_blur(rgb, depth, intr, R, t, 10.0, cap, np.empty((h, w + 1), np.uint64))
-        assert np.array_equal(got, _blur_by_runs(np.ascontiguousarray(rgb), du32, dv32))
-        assert np.array_equal(got, motion_blur(np.ascontiguousarray(rgb), depth, intr, R, t, 10.0, cap,
-                                               np.full((h, w + 1), 7, np.uint64)))
+        exact_du, exact_dv = _exact_flow(intr, R, t, depth, 10.0, cap)
+        assert (np.abs(exact_dv) > np.abs(exact_du)).any() or k % 3 == 0
+        got, du, dv = _blurred_with_flow(rgb, depth, intr, R, t, cap)
+        shared.append(_assert_flow_is_faithful(du, dv, exact_du, exact_dv))
+        assert np.array_equal(got, _blur_by_runs(np.ascontiguousarray(rgb), du, dv))
+        again, _, _ = _blurred_with_flow(np.ascontiguousarray(rgb), depth, intr, R, t, cap, prefix_fill=7)
+        assert np.array_equal(got, again)
+    assert max(shared) > 0.3 and min(shared) < 0.05  # both kinds of tile are exercised
+
+
+def test_motion_blur_shares_a_flow_only_where_it_is_smooth():
+    """A yaw with the camera off the turning axis: the far wall's tiles share their flow; a near box's edge,
+    whose translation parallax differs from the wall's by more than the tolerance, takes each pixel's own."""
+    h, w = 96, 128
+    intr = np.array([110.0, 110.0, 63.5, 47.5])
+    depth = np.full((h, w), 6.0, np.float32)
+    depth[:, 60:] = 0.5
+    R = Rotation.from_rotvec([0.0, 0.02, 0.0]).as_matrix()
+    t = np.array([0.01, 0.0, 0.0])
+    rgb = np.random.default_rng(3).integers(0, 256, (h, w, 3), dtype=np.uint8)
+    exact_du, exact_dv = _exact_flow(intr, R, t, depth, 10.0, 64.0)
+    got, du, dv = _blurred_with_flow(rgb, depth, intr, R, t, 64.0)
+    _assert_flow_is_faithful(du, dv, exact_du, exact_dv)
+    assert np.array_equal(du[:, 56:64], exact_du[:, 56:64])  # the step's tiles: each pixel its own flow
+    assert np.mean(du[:, :48] != exact_du[:, :48]) > 0.5  # the wall: shared
+    assert np.array_equal(got, _blur_by_runs(rgb, du, dv))
 
 
 def test_blur_means_by_multiplication_are_exact_divisions():

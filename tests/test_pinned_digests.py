@@ -32,14 +32,14 @@ PINNED = {
     "rl_egl": "48a33044f0a4d2f2ec0918129b9d0c2dcf5e9e18c4b0e5fb8fd2e784f4ddfcfa",
 }
 PINNED_D435 = {
-    "rollout_tiny": "f3465d3451e2d57c16ba34cac380879d9afd87ea055428e33a193602eb377185",
-    "rollout_tiny_aged_raster": "024026c83f152ced30652bb616bd78d28e397b753f9f98eb1e5a066b7e04674b",
-    "sessions_tiny": "90c3b7ef8986d77a0e39a6308beb290faac89261101c4216291c1af5c49b352b",
+    "rollout_tiny": "44f8a3de3990634aea2a869d26d210068e38e8ffe9c7cb70c2676cf6b3983b07",
+    "rollout_tiny_aged_raster": "f7e51bc3c8500f27180daae8f854999908d9e172dc04047f41e026734eb9dad2",
+    "sessions_tiny": "7859659b2c8aed04a0f10e41ce29a341a618dd631d9f47cf8fb658e80f50de3c",
     "perception_tiny": "b8ae8698b6041391bbd06045f1a273accddcbaf6524fa9ab644bdc586cd252ea",
     "rl_tiny": "20f4310750f1df2cc4c20a4f04b9a58949918b4fd5276cc0e26a5b4faef5211b",
-    "rollout_egl": "c863a9ad5a556811da4c62495b1e977e0412e291a2194ed253181b0910ea869b",
-    "rollout_egl_aged_raster": "5204cd14f4426add10727a1bf4a4a4934af0c668e810852edf21778182fe92c8",
-    "sessions_egl": "fffe7394b6f3b48410c083a9668f3b7ed5d28f364ecb66b7a6762a1d9b5ea87c",
+    "rollout_egl": "42250eccdce4fdafddfe9af0f36dec0d51ef6b4caaa96c7bc016f209ff4e651d",
+    "rollout_egl_aged_raster": "21e4e4cf766f8da3ecda2715089131f1c1e5981fb5116f3f6ce499e0c9bbc8da",
+    "sessions_egl": "3f737ad2b61c0095eca932942324bfa9d63b8b0ab537a2b09035a7416de7d173",
     "perception_egl": "ffe7f7918dae00c2fadf1f9850190fd1129c492d52e946d0d70c1692ce5fd1f8",
     "rl_egl": "e02a558b476a1ebb9429d93c533e18ff0fb603f2ae72d7824e5e8161bc8a9bfb",
 }

@@ -1,6 +1,7 @@
 """Compiled per-pixel kernels of the camera pipeline (one pass each instead of a dozen numpy passes).
 
-They reproduce the numpy formulations bit for bit: the same float32/float64 operations in the same order.
+They reproduce the numpy formulations bit for bit: the same float32/float64 operations in the same order (the
+motion blur's reference is its sample-by-sample definition, which it equals for the flow it reports).
 """
 
 from __future__ import annotations
@@ -369,6 +370,13 @@ def positive_min(depth, default):
 
 _LANE = (1 << 21) - 1  # one channel's bits in the packed sums (65 x 255 fits)
 _DIV_SHIFT = 32  # (x + n // 2) // n as (x + n // 2) * ceil(2^32 / n) >> 32: exact while x n < 2^32
+BLUR_TILE = (4, 16)  # rows, columns of the tiles that share one flow when it varies little across them
+BLUR_FLOW_TOLERANCE = 0.25  # px: a tile shares its centre's flow only if every pixel's flow is this close
+
+
+def blur_pad(max_len: float) -> int:
+    """Columns of zero sums before and of row totals after each prefix row: a segment's ends index in place."""
+    return int(np.ceil(max_len)) + 1
 
 
 @nb.njit(cache=True, nogil=True)
@@ -381,195 +389,297 @@ def division_magic(n_max):
     return out
 
 
-@nb.njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _run_sum(prefix, line, s0, s1, n_main, ok):
-    """Packed sum and count of row ``line``'s pixels s0..s1 (either order, clipped to 0..n_main - 1); 0, 0
-    unless ``ok``. Branch-free: the clipped ends always index ``prefix`` inside the row."""
-    lo = min(max(min(s0, s1), 0), n_main)
-    hi = min(max(s0, s1), n_main - 1)
-    ok = ok & (lo <= hi)
-    v = prefix[line, max(hi + 1, lo)] - prefix[line, lo]
-    return (v if ok else np.uint64(0)), ((hi - lo + 1) if ok else 0)
+@nb.njit(cache=True, nogil=True, inline="always")
+def _packed(rgb, i, j):
+    """Pixel (i, j)'s channels in 21-bit lanes of one integer."""
+    v = np.uint64(0)
+    for c in range(rgb.shape[2]):
+        v |= np.uint64(rgb[i, j, c]) << np.uint64(21 * c)
+    return v
 
 
 @nb.njit(cache=True, nogil=True)
-def _column_prefix(rgb):
-    """cols[i, j]: the packed sum of column j's pixels above row i."""
+def _row_prefix(rgb, prefix, pad):
+    """prefix[i, pad + j]: the packed sum of row i's pixels left of column j, for j = -pad .. w + pad."""
     h, w, nc = rgb.shape
-    cols = np.zeros((h + 1, w), dtype=np.uint64)
+    for i in range(h):
+        row = prefix[i]
+        row[: pad + 1] = 0
+        acc = np.uint64(0)
+        if nc == 3:  # the common layout spelt out: the generic loop over channels does not vectorise
+            for j in range(w):
+                acc += (np.uint64(rgb[i, j, 0]) | (np.uint64(rgb[i, j, 1]) << np.uint64(21))
+                        | (np.uint64(rgb[i, j, 2]) << np.uint64(42)))
+                row[pad + j + 1] = acc
+        else:
+            for j in range(w):
+                acc += _packed(rgb, i, j)
+                row[pad + j + 1] = acc
+        row[pad + w + 1:] = acc
+
+
+@nb.njit(cache=True, nogil=True)
+def _column_prefix(rgb, pad):
+    """cols[j, pad + i]: the packed sum of column j's pixels above row i, for i = -pad .. h + pad."""
+    h, w, nc = rgb.shape
+    cols = np.zeros((w, h + 1 + 2 * pad), dtype=np.uint64)
+    acc = np.zeros(w, dtype=np.uint64)
     for i in range(h):
         for j in range(w):
-            v = np.uint64(0)
-            for c in range(nc):
-                v |= np.uint64(rgb[i, j, c]) << np.uint64(21 * c)
-            cols[i + 1, j] = cols[i, j] + v
+            acc[j] += _packed(rgb, i, j)
+            cols[j, pad + i + 1] = acc[j]
+    for j in range(w):
+        cols[j, pad + h + 1:] = acc[j]
     return cols
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
-def _vertical_sum(cols, i, j, main_d, cross_d, h, w):
-    """Packed sum and count of a mostly vertical motion's m + 1 pixels, one per row, from column prefix sums."""
-    m = int(np.rint(abs(main_d)))
-    sign = 1 if main_d > 0 else -1
-    slope = cross_d / m
-    cross0 = j + 0.5
-    total = np.uint64(0)
-    count = 0
-    first = int(np.floor(cross0))
-    last = int(np.floor(cross0 - m * slope))
-    step = -1 if last < first else 1
-    k0 = 0
-    line = first
-    crossings = abs(last - first)
-    for t in range(crossings + 1):  # one run per column the segment passes; the last one ends at k = m
-        k1 = m
-        if t < crossings:
-            edge = line if step < 0 else line + 1  # the column's boundary the segment crosses
-            k1 = min(int(np.floor((cross0 - edge) / slope)), m)  # the last k still in this column
-            k1 -= (step > 0) & ((cross0 - k1 * slope) == edge)
-            k1 = max(k1, k0 - 1)
-        s0, s1 = i - sign * k0, i - sign * k1
-        lo, hi = max(min(s0, s1), 0), min(max(s0, s1), h - 1)
-        if k1 >= k0 and lo <= hi:
-            cl = min(max(line, 0), w - 1)
-            total += cols[hi + 1, cl] - cols[lo, cl]
-            count += hi - lo + 1
-        k0 = k1 + 1
-        line += step
-    return total, count
+@nb.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _flow(i, j, z, intr, R, t, far, max_len):
+    """Image motion (du, dv) px of pixel (i, j) at depth z (0: ``far``), capped at ``max_len``; ok False when
+    the point is behind the camera at the exposure's start (no motion then)."""
+    fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
+    xt = (j - cx) / fx
+    yt = (i - cy) / fy
+    zz = np.float64(z)
+    zz = zz if zz > 0.0 else far
+    s0 = (R[0, 0] * xt + R[0, 1] * yt + R[0, 2]) * zz + t[0]
+    s1 = (R[1, 0] * xt + R[1, 1] * yt + R[1, 2]) * zz + t[1]
+    s2 = (R[2, 0] * xt + R[2, 1] * yt + R[2, 2]) * zz + t[2]
+    ok = s2 > 1e-6
+    a = fx * s0 / s2 - fx * xt if ok else 0.0
+    b = fy * s1 / s2 - fy * yt if ok else 0.0
+    n = np.sqrt(a * a + b * b)
+    f = max_len / n if n > max_len else 1.0
+    return np.float32(a * f), np.float32(b * f), ok
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")  # no zero-division checks: those block vectorising
-def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix):
+def _flow_row(depth, i, j0, j1, intr, R, t, far, max_len, du, dv):
+    """du[j], dv[j]: :func:`_flow` of row i's pixels j0..j1 - 1 at their depths."""
+    for j in range(j0, j1):
+        du[j], dv[j], _ = _flow(i, j, depth[i, j], intr, R, t, far, max_len)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _flow_points(pi, pj, pz, n, intr, R, t, far, max_len, du, dv, ok):
+    """:func:`_flow` of the first n points (pi, pj) at depths pz."""
+    for p in range(n):
+        du[p], dv[p], ok[p] = _flow(pi[p], pj[p], pz[p], intr, R, t, far, max_len)
+
+
+@nb.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _segment(md, cd, ks):
+    """A segment's m (its length in the main axis, px: round(|md|)), step (+-1 across lines) and run count;
+    ks[r] is the last k of run r, which lies on line cross + step * r (k = 0..m, the cross offset of sample k
+    is floor(0.5 - k * cd / m): its nearest line, halves up)."""
+    m = int(np.rint(abs(md)))
+    slope = cd / max(m, 1)
+    last = int(np.floor(0.5 - m * slope))
+    nl = abs(last)
+    step = -1 if last < 0 else 1
+    k0 = 0
+    for r in range(nl):
+        edge = step * r if step < 0 else step * r + 1  # the line's boundary the segment crosses
+        k1 = min(int(np.floor((0.5 - edge) / slope)), m)
+        k1 -= (step > 0) & ((0.5 - k1 * slope) == edge)
+        k1 = max(k1, k0 - 1)
+        ks[r] = k1
+        k0 = k1 + 1
+    ks[nl] = m
+    return m, step, nl + 1
+
+
+@nb.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _pixel_sum(lines, pad, main, cross, n_lines, md, cd, ks):
+    """Packed sum of the segment of pixel (cross, main) along (md, cd) from ``lines`` (a prefix array whose
+    rows run along the main axis)."""
+    m, step, runs = _segment(md, cd, ks)
+    back = md > 0  # samples at main - k
+    total = np.uint64(0)
+    k0 = 0
+    for r in range(runs):
+        k1 = ks[r]
+        if k1 >= k0:
+            line = lines[min(max(cross + step * r, 0), n_lines - 1)]
+            if back:
+                total += line[pad + main - k0 + 1] - line[pad + main - k1]
+            else:
+                total += line[pad + main + k1 + 1] - line[pad + main + k0]
+        k0 = k1 + 1
+    return total
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _count(main, m, back, n_main):
+    """How many of the segment's m + 1 samples along the main axis lie in the image."""
+    e = main - m if back else main + m
+    return min(max(e, main), n_main - 1) - max(min(e, main), 0) + 1
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _band_tiles(depth, i0, i1, tw, intr, R, t, far, max_len, tolerance, zlo, zhi, pi, pj, pz, fu, fv, fok,
+                t_a, t_b):
+    """Each tile of rows i0..i1 - 1 (tw columns wide): t_a, t_b the flow at its centre pixel; returns whether
+    every pixel of each has its flow within ``tolerance`` px of that. Tested at the tile's corners at its
+    nearest and farthest depth (0 read as ``far``): the flow is monotonic in the inverse depth and, over a
+    tile, affine in the pixel to a small fraction of a px."""
+    h, w = depth.shape
+    n_tiles = t_a.shape[0]
+    zlo[:] = np.inf
+    zhi[:] = 0.0
+    for i in range(i0, i1):  # each column's depth range over the band
+        for j in range(w):
+            z = np.float64(depth[i, j])
+            z = z if z > 0.0 else far
+            zlo[j] = z if z < zlo[j] else zlo[j]
+            zhi[j] = z if z > zhi[j] else zhi[j]
+    for q in range(n_tiles):  # the points to test: the centre at its depth, the corners at the range's ends
+        j0, j1 = q * tw, min(q * tw + tw, w)
+        ic, jc = (i0 + i1 - 1) // 2, (j0 + j1 - 1) // 2
+        near, far_z = np.inf, 0.0
+        for j in range(j0, j1):
+            near = min(near, zlo[j])
+            far_z = max(far_z, zhi[j])
+        p = 9 * q
+        pi[p], pj[p], pz[p] = ic, jc, depth[ic, jc]
+        for e in range(8):
+            pi[p + 1 + e] = i0 if e & 1 == 0 else i1 - 1
+            pj[p + 1 + e] = j0 if e & 2 == 0 else j1 - 1
+            pz[p + 1 + e] = near if e < 4 else far_z
+    _flow_points(pi, pj, pz, 9 * n_tiles, intr, R, t, far, max_len, fu, fv, fok)
+    shared = np.empty(n_tiles, dtype=np.bool_)
+    tol2 = tolerance * tolerance
+    for q in range(n_tiles):
+        p = 9 * q
+        a, b = np.float64(fu[p]), np.float64(fv[p])
+        t_a[q], t_b[q] = fu[p], fv[p]
+        ok = fok[p]
+        for e in range(1, 9):
+            da, db = np.float64(fu[p + e]) - a, np.float64(fv[p + e]) - b
+            ok &= fok[p + e] & (da * da + db * db <= tol2)
+        shared[q] = ok
+    return shared
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix, flow):
     """``rgb`` averaged along each pixel's image motion during the exposure (the exposure ends at this frame).
 
     A pixel at depth ``depth`` (0: ``far``) back-projects to X in the camera at the exposure's end; the camera
-    at its start saw it at pi(R X + t), ``(du, dv)`` px away (capped at ``max_len``). The pixel's value is
-    the mean of the m + 1 pixels, m = round(max(|du|, |dv|)), one per column (or row, when the motion is
-    mostly vertical) on the segment from it back along the motion, clipped to the image, halves rounded up:
-    each run of them on one row (column) is summed from prefix sums, the channels in 21-bit lanes of one
-    integer. ``prefix`` is an (H, W + 1) uint64 scratch for the row sums. A row's pixels go through each
-    step (the motion, then the k-th run of every pixel, ...) together, without branches, so that runs of
-    different lengths cost no mispredictions.
+    at its start saw it at pi(R X + t), ``(du, dv)`` px away (capped at ``max_len``, at most 4000). The
+    pixel's value is the mean of the m + 1 pixels, m = round(max(|du|, |dv|)), one per column (or row, when
+    the motion is mostly vertical) on the segment from it back along the motion, each on its nearest row
+    (column), the samples outside the image left out, halves rounded up. The image is cut in ``BLUR_TILE``
+    tiles; one whose pixels' flows are all within ``BLUR_FLOW_TOLERANCE`` px of its centre's (the rotation's
+    smooth field, no depth step that the translation resolves) takes that flow for all its pixels, whose
+    runs then share their ends: each run is one pass of prefix-sum differences over a tile row. The other
+    tiles take each pixel's own flow. ``prefix`` is an (H, W + 1 + 2 pad) uint64 scratch for the row sums
+    (pad = ``blur_pad(max_len)``), the channels in 21-bit lanes of one integer; ``flow``, when (H, W, 2)
+    float32, receives the flow each pixel was blurred with.
     """
     h, w, nc = rgb.shape
-    if prefix.shape[0] != h or prefix.shape[1] != w + 1:
-        raise ValueError("motion_blur: prefix must be (H, W + 1)")
-    fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
-    for i in range(h):  # prefix[i, j]: the packed sum of row i's pixels left of column j
-        acc = np.uint64(0)
-        prefix[i, 0] = acc
-        for j in range(w):
-            v = np.uint64(0)
-            for c in range(nc):
-                v |= np.uint64(rgb[i, j, c]) << np.uint64(21 * c)
-            acc += v
-            prefix[i, j + 1] = acc
+    if nc > 3 or not max_len <= 4000.0:
+        raise ValueError("motion_blur: needs at most 3 channels (21-bit lanes of a uint64) and max_len <= 4000 px")
+    pad = int(np.ceil(max_len)) + 1
+    if prefix.shape[0] != h or prefix.shape[1] != w + 1 + 2 * pad:
+        raise ValueError("motion_blur: prefix must be (H, W + 1 + 2 blur_pad(max_len))")
+    keep_flow = flow.shape[0] == h and flow.shape[1] == w and flow.shape[2] == 2
+    _row_prefix(rgb, prefix, pad)
     cols = np.zeros((1, 1), dtype=np.uint64)  # the column sums, made when a mostly vertical motion needs them
-    magic = division_magic(int(np.rint(min(max_len, 4000.0))) + 1)  # the longest segment's count
-    n_magic = magic.shape[0]
-    shift = np.uint64(_DIV_SHIFT)
-    lane = np.uint64(_LANE)
-    xs = np.empty(w, dtype=np.float64)
-    for j in range(w):
-        xs[j] = (j - cx) / fx  # pixel centres at integer K coordinates
+    magic = division_magic(int(np.rint(max_len)) + 1)  # up to the longest segment's count
+    th, tw = BLUR_TILE
+    n_tiles = (w + tw - 1) // tw
+    kind = np.empty(n_tiles, dtype=np.int64)  # 0: shared mostly horizontal flow, 1: shared, 2: each pixel's own
+    t_a = np.empty(n_tiles, dtype=np.float32)
+    t_b = np.empty(n_tiles, dtype=np.float32)
+    t_runs = np.empty(n_tiles, dtype=np.int64)
+    t_step = np.empty(n_tiles, dtype=np.int64)
+    t_back = np.empty(n_tiles, dtype=np.bool_)
+    t_ks = np.empty((n_tiles, pad + 2), dtype=np.int64)  # each tile's run ends (at most m + 1 runs)
+    ks = np.empty(pad + 2, dtype=np.int64)
+    zlo = np.empty(w, dtype=np.float64)  # each column's depth range over a band of tiles
+    zhi = np.empty(w, dtype=np.float64)
+    pi = np.empty(9 * n_tiles, dtype=np.int64)  # the band's test points and their flows
+    pj = np.empty(9 * n_tiles, dtype=np.int64)
+    pz = np.empty(9 * n_tiles, dtype=np.float64)
+    fu = np.empty(9 * n_tiles, dtype=np.float32)
+    fv = np.empty(9 * n_tiles, dtype=np.float32)
+    fok = np.empty(9 * n_tiles, dtype=np.bool_)
+    totals = np.empty(w, dtype=np.uint64)
     du = np.empty(w, dtype=np.float32)
     dv = np.empty(w, dtype=np.float32)
-    ms = np.empty(w, dtype=np.int64)
-    signs = np.empty(w, dtype=np.int64)
-    steps = np.empty(w, dtype=np.int64)
-    nls = np.empty(w, dtype=np.int64)
-    k0s = np.empty(w, dtype=np.int64)
-    slopes = np.empty(w, dtype=np.float64)
-    totals = np.empty(w, dtype=np.uint64)
-    counts = np.empty(w, dtype=np.int64)
-    live = np.empty(w, dtype=np.int64)  # the pixels whose segment has runs left
+    mults = np.empty(w, dtype=np.uint64)  # each pixel's ceil(2^32 / count) and count // 2
+    halves = np.empty(w, dtype=np.uint64)
+    lane = np.uint64(_LANE)
+    shift = np.uint64(_DIV_SHIFT)
     out = np.empty((h, w, nc), dtype=np.uint8)
-    r00, r01, r02, r10, r11, r12 = R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2]
-    r20, r21, r22 = R[2, 0], R[2, 1], R[2, 2]
-    t0, t1, t2 = t[0], t[1], t[2]  # locals: the stores below could alias the arrays, which blocks vectorising
-    for i in range(h):
-        yt = (i - cy) / fy
-        for j in range(w):  # the motion
-            zz = np.float64(depth[i, j])
-            zz = zz if zz > 0.0 else far
-            xt = xs[j]
-            s0 = (r00 * xt + r01 * yt + r02) * zz + t0
-            s1 = (r10 * xt + r11 * yt + r12) * zz + t1
-            s2 = (r20 * xt + r21 * yt + r22) * zz + t2
-            front = s2 > 1e-6
-            a = fx * s0 / s2 - fx * xt
-            b = fy * s1 / s2 - fy * yt
-            a = a if front else 0.0
-            b = b if front else 0.0
-            n = np.sqrt(a * a + b * b)
-            f = max_len / n if n > max_len else 1.0
-            du[j] = a * f
-            dv[j] = b * f
-        cross0 = i + 0.5
-        n_live = 0
-        for j in range(w):  # a horizontal motion's segment: m + 1 columns over rows first .. last
-            a, b = du[j], dv[j]
-            horizontal = abs(a) >= abs(b)
-            m = int(np.rint(abs(a))) if horizontal else 0
-            slope = b / max(m, 1)
-            last = int(np.floor(cross0 - m * slope))
-            nl = abs(last - i)
-            ms[j] = m
-            signs[j] = 1 if a > 0 else -1
-            steps[j] = -1 if last < i else 1
-            nls[j] = nl
-            slopes[j] = slope if nl > 0 else 1.0
-            k0s[j] = 0
-            totals[j] = 0
-            counts[j] = 0
-        for j in range(w):  # apart from the loop above, which then vectorises
-            live[n_live] = j
-            n_live += nls[j] > 0
-        r = 0
-        while n_live > 0:  # the r-th run of every pixel that crosses more than r rows
-            n_next = 0
-            for q in range(n_live):
-                j = live[q]
-                step, slope, m, k0 = steps[j], slopes[j], ms[j], k0s[j]
-                line = i + step * r
-                edge = line if step < 0 else line + 1  # the line's boundary the segment crosses
-                k1 = min(int(np.floor((cross0 - edge) / slope)), m)  # the last k still on this line
-                k1 -= (step > 0) & ((cross0 - k1 * slope) == edge)
-                k1 = max(k1, k0 - 1)
-                v, n = _run_sum(prefix, min(max(line, 0), h - 1), j - signs[j] * k0, j - signs[j] * k1, w,
-                                k1 >= k0)
-                totals[j] += v
-                counts[j] += n
-                k0s[j] = k1 + 1
-                live[n_next] = j
-                n_next += nls[j] > r + 1
-            n_live = n_next
-            r += 1
-        n_vertical = 0
-        for j in range(w):
-            n_vertical += (abs(du[j]) < abs(dv[j])) & (np.rint(abs(dv[j])) > 0)
-        if n_vertical > 0:  # mostly vertical motions (m = 0 above): one row per step, from column sums
-            if cols.shape[0] != h + 1:
-                cols = _column_prefix(rgb)
-            for j in range(w):
-                if abs(du[j]) < abs(dv[j]) and np.rint(abs(dv[j])) > 0:
-                    totals[j], counts[j] = _vertical_sum(cols, i, j, dv[j], du[j], h, w)
-        for j in range(w):  # the last run, out to k = m, and the mean, halves rounded up
-            m, k0 = ms[j], k0s[j]
-            line = min(max(i + steps[j] * nls[j], 0), h - 1)
-            v, n = _run_sum(prefix, line, j - signs[j] * k0, j - signs[j] * m, w, (m > 0) & (m >= k0))
-            total = totals[j] + v
-            count = counts[j] + n
-            if count > 0 and count < n_magic:
-                half = np.uint64(count // 2)
-                mg = magic[count]
-                for c in range(nc):
-                    out[i, j, c] = np.uint8(((((total >> np.uint64(21 * c)) & lane) + half) * mg) >> shift)
-            elif count == 0:  # no sample inside the image: the pixel keeps its value
-                for c in range(nc):
-                    out[i, j, c] = rgb[i, j, c]
-            else:  # more samples than the multipliers cover (a cap beyond 4000 px)
-                for c in range(nc):
-                    out[i, j, c] = np.uint8((np.int64((total >> np.uint64(21 * c)) & lane) + count // 2) // count)
+    flat = out.reshape(h, w * nc)
+    for i0 in range(0, h, th):
+        i1 = min(i0 + th, h)
+        shared = _band_tiles(depth, i0, i1, tw, intr, R, t, far, max_len, BLUR_FLOW_TOLERANCE, zlo, zhi, pi, pj, pz,
+                             fu, fv, fok, t_a, t_b)
+        for q in range(n_tiles):
+            j0, j1 = q * tw, min(q * tw + tw, w)
+            a, b = t_a[q], t_b[q]
+            kind[q] = (0 if abs(a) >= abs(b) else 1) if shared[q] else 2
+            if kind[q] == 0:
+                m, t_step[q], t_runs[q] = _segment(a, b, t_ks[q])
+                t_back[q] = a > 0
+                for j in range(j0, j1):
+                    count = _count(j, m, a > 0, w)
+                    mults[j] = magic[count]
+                    halves[j] = count // 2
+                if keep_flow:
+                    flow[i0:i1, j0:j1, 0] = a
+                    flow[i0:i1, j0:j1, 1] = b
+        for i in range(i0, i1):
+            for q in range(n_tiles):
+                j0, j1 = q * tw, min(q * tw + tw, w)
+                if kind[q] == 0:  # the tile's runs, each over the tile row at once
+                    step, back = t_step[q], t_back[q]
+                    totals[j0:j1] = 0
+                    k0 = 0
+                    for r in range(t_runs[q]):
+                        k1 = t_ks[q, r]
+                        if k1 >= k0:
+                            line = prefix[min(max(i + step * r, 0), h - 1)]
+                            hi = pad + (1 - k0 if back else k1 + 1)
+                            lo = pad + (-k1 if back else k0)
+                            for j in range(j0, j1):
+                                totals[j] += line[hi + j] - line[lo + j]
+                        k0 = k1 + 1
+                    continue
+                if kind[q] == 2:  # each pixel's own flow
+                    _flow_row(depth, i, j0, j1, intr, R, t, far, max_len, du, dv)
+                else:
+                    du[j0:j1] = t_a[q]
+                    dv[j0:j1] = t_b[q]
+                for j in range(j0, j1):  # pixel by pixel
+                    a, b = du[j], dv[j]
+                    if abs(a) >= abs(b):
+                        total = _pixel_sum(prefix, pad, j, i, h, a, b, ks)
+                        count = _count(j, int(np.rint(abs(a))), a > 0, w)
+                    else:
+                        if cols.shape[0] != w:
+                            cols = _column_prefix(rgb, pad)
+                        total = _pixel_sum(cols, pad, i, j, w, b, a, ks)
+                        count = _count(i, int(np.rint(abs(b))), b > 0, h)
+                    totals[j] = total
+                    mults[j] = magic[count]
+                    halves[j] = count // 2
+                    if keep_flow:
+                        flow[i, j, 0] = a
+                        flow[i, j, 1] = b
+            row = flat[i]  # the means, halves rounded up: (x + n // 2) ceil(2^32 / n) >> 32 = (x + n // 2) // n
+            if nc == 3:
+                for j in range(w):
+                    total, mg, half = totals[j], mults[j], halves[j]
+                    row[3 * j] = np.uint8((((total & lane) + half) * mg) >> shift)
+                    row[3 * j + 1] = np.uint8(((((total >> np.uint64(21)) & lane) + half) * mg) >> shift)
+                    row[3 * j + 2] = np.uint8(((((total >> np.uint64(42)) & lane) + half) * mg) >> shift)
+            else:
+                for j in range(w):
+                    for c in range(nc):
+                        row[nc * j + c] = np.uint8(((((totals[j] >> np.uint64(21 * c)) & lane) + halves[j])
+                                                    * mults[j]) >> shift)
     return out

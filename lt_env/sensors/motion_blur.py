@@ -3,7 +3,9 @@
 The exposure ends at the frame's time and lasts ``exposure`` s; the camera moved between the previous
 frame and this one as a constant twist, so at the exposure's start it was the fraction exposure / dt of
 that motion back. Each pixel is averaged along the path its scene point took over the image (from the
-clean depth: near things smear more when the camera translates; rotation smears everything alike).
+clean depth: near things smear more when the camera translates; rotation smears everything alike). Where
+that path varies by less than ``BLUR_FLOW_TOLERANCE`` px over a small tile (a turn's smooth field), the
+tile's pixels share one, which lets the kernel sum their runs together.
 """
 
 from __future__ import annotations
@@ -13,20 +15,22 @@ import threading
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from lt_env.sensors.kernels import motion_blur, positive_min
+from lt_env.sensors.kernels import blur_pad, motion_blur, positive_min
 
 __all__ = ["MAX_BLUR_PX", "blur", "exposure_motion", "moves"]
 
 MAX_BLUR_PX = 64.0  # px, longest smear (a jump of the pose, e.g. a reset, is not a motion to blur)
 
-_scratch = threading.local()  # each thread's prefix-sum buffer: a fresh 2.4 MB one per frame costs page faults
+_scratch = threading.local()  # each thread's prefix-sum buffer: a fresh 3 MB one per frame costs page faults
+_NO_FLOW = np.empty((0, 0, 2), dtype=np.float32)  # the kernel's flow output, not kept
 
 
 def _prefix_buffer(h: int, w: int) -> np.ndarray:
-    """This thread's (h, w + 1) uint64 scratch for :func:`~lt_env.sensors.kernels.motion_blur`."""
+    """This thread's uint64 scratch for :func:`~lt_env.sensors.kernels.motion_blur`'s padded row sums."""
+    shape = (h, w + 1 + 2 * blur_pad(MAX_BLUR_PX))
     buf = getattr(_scratch, "prefix", None)
-    if buf is None or buf.shape != (h, w + 1):
-        buf = _scratch.prefix = np.empty((h, w + 1), dtype=np.uint64)
+    if buf is None or buf.shape != shape:
+        buf = _scratch.prefix = np.empty(shape, dtype=np.uint64)
     return buf
 
 
@@ -77,4 +81,4 @@ def blur(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np
     # rgb as it comes (a render's is a view of its RGBA buffer): the kernel reads it in place
     return motion_blur(rgb, np.ascontiguousarray(depth, dtype=np.float32), intr,
                        np.ascontiguousarray(R, dtype=np.float64), np.ascontiguousarray(t, dtype=np.float64),
-                       float(far), MAX_BLUR_PX, _prefix_buffer(h, w))
+                       float(far), MAX_BLUR_PX, _prefix_buffer(h, w), _NO_FLOW)
