@@ -372,6 +372,7 @@ _LANE = (1 << 21) - 1  # one channel's bits in the packed sums (65 x 255 fits)
 _DIV_SHIFT = 32  # (x + n // 2) // n as (x + n // 2) * ceil(2^32 / n) >> 32: exact while x n < 2^32
 BLUR_TILE = (4, 16)  # rows, columns of the tiles that share one flow when it varies little across them
 BLUR_FLOW_TOLERANCE = 0.25  # px: a tile shares its centre's flow only if every pixel's flow is this close
+BLUR_SPLITS = 1  # a tile that does not share is tested again in halves, so many times (16 -> 8 columns)
 
 
 def blur_pad(max_len: float) -> int:
@@ -434,17 +435,18 @@ def _column_prefix(rgb, pad):
 
 
 @nb.njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _flow(i, j, z, intr, R, t, far, max_len):
+def _flow(i, j, z, cam, far, max_len):
     """Image motion (du, dv) px of pixel (i, j) at depth z (0: ``far``), capped at ``max_len``; ok False when
-    the point is behind the camera at the exposure's start (no motion then)."""
-    fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
+    the point is behind the camera at the exposure's start (no motion then). ``cam``: fx, fy, cx, cy, R's nine
+    entries row by row, t (a tuple: values no store can alias, which lets the loops over points vectorise)."""
+    fx, fy, cx, cy = cam[0], cam[1], cam[2], cam[3]
     xt = (j - cx) / fx
     yt = (i - cy) / fy
     zz = np.float64(z)
     zz = zz if zz > 0.0 else far
-    s0 = (R[0, 0] * xt + R[0, 1] * yt + R[0, 2]) * zz + t[0]
-    s1 = (R[1, 0] * xt + R[1, 1] * yt + R[1, 2]) * zz + t[1]
-    s2 = (R[2, 0] * xt + R[2, 1] * yt + R[2, 2]) * zz + t[2]
+    s0 = (cam[4] * xt + cam[5] * yt + cam[6]) * zz + cam[13]
+    s1 = (cam[7] * xt + cam[8] * yt + cam[9]) * zz + cam[14]
+    s2 = (cam[10] * xt + cam[11] * yt + cam[12]) * zz + cam[15]
     ok = s2 > 1e-6
     a = fx * s0 / s2 - fx * xt if ok else 0.0
     b = fy * s1 / s2 - fy * yt if ok else 0.0
@@ -454,17 +456,17 @@ def _flow(i, j, z, intr, R, t, far, max_len):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")  # no zero-division checks: those block vectorising
-def _flow_row(depth, i, j0, j1, intr, R, t, far, max_len, du, dv):
+def _flow_row(depth, i, j0, j1, cam, far, max_len, du, dv):
     """du[j], dv[j]: :func:`_flow` of row i's pixels j0..j1 - 1 at their depths."""
     for j in range(j0, j1):
-        du[j], dv[j], _ = _flow(i, j, depth[i, j], intr, R, t, far, max_len)
+        du[j], dv[j], _ = _flow(i, j, depth[i, j], cam, far, max_len)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def _flow_points(pi, pj, pz, n, intr, R, t, far, max_len, du, dv, ok):
+def _flow_points(pi, pj, pz, n, cam, far, max_len, du, dv, ok):
     """:func:`_flow` of the first n points (pi, pj) at depths pz."""
     for p in range(n):
-        du[p], dv[p], ok[p] = _flow(pi[p], pj[p], pz[p], intr, R, t, far, max_len)
+        du[p], dv[p], ok[p] = _flow(pi[p], pj[p], pz[p], cam, far, max_len)
 
 
 @nb.njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -516,40 +518,50 @@ def _count(main, m, back, n_main):
     return min(max(e, main), n_main - 1) - max(min(e, main), 0) + 1
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
-def _band_tiles(depth, i0, i1, tw, intr, R, t, far, max_len, tolerance, zlo, zhi, pi, pj, pz, fu, fv, fok,
-                t_a, t_b):
-    """Each tile of rows i0..i1 - 1 (tw columns wide): t_a, t_b the flow at its centre pixel; returns whether
-    every pixel of each has its flow within ``tolerance`` px of that. Tested at the tile's corners at its
-    nearest and farthest depth (0 read as ``far``): the flow is monotonic in the inverse depth and, over a
-    tile, affine in the pixel to a small fraction of a px."""
-    h, w = depth.shape
-    n_tiles = t_a.shape[0]
-    zlo[:] = np.inf
+@nb.njit(cache=True, nogil=True)
+def _band_depths(depth, i0, i1, zlo, zhi, zero):
+    """Each column's depth range over rows i0..i1 - 1: its nearest and farthest return, and whether it has holes."""
+    inf32 = np.float32(np.inf)
+    zlo[:] = inf32
     zhi[:] = 0.0
-    for i in range(i0, i1):  # each column's depth range over the band
-        for j in range(w):
-            z = np.float64(depth[i, j])
-            z = z if z > 0.0 else far
-            zlo[j] = z if z < zlo[j] else zlo[j]
-            zhi[j] = z if z > zhi[j] else zhi[j]
-    for q in range(n_tiles):  # the points to test: the centre at its depth, the corners at the range's ends
-        j0, j1 = q * tw, min(q * tw + tw, w)
+    zero[:] = 0
+    for i in range(i0, i1):
+        row = depth[i]
+        for j in range(depth.shape[1]):
+            v = row[j]
+            hole = v <= 0
+            zlo[j] = min(zlo[j], inf32 if hole else v)
+            zhi[j] = max(zhi[j], v)
+            zero[j] |= hole
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _test_tiles(depth, i0, i1, tj0, tj1, n, zlo, zhi, zero, cam, far, max_len, tolerance, pi, pj, pz, fu, fv, fok,
+                t_a, t_b, shared):
+    """Tiles q < n of rows i0..i1 - 1, columns tj0[q]..tj1[q] - 1: t_a, t_b the flow at the centre pixel, shared
+    whether every pixel's flow is within ``tolerance`` px of it. Tested at the corners at the tile's nearest
+    and farthest depth (holes read as ``far``): the flow is monotonic in the inverse depth and, over a tile,
+    affine in the pixel to a small fraction of a px."""
+    for q in range(n):  # the points: the centre at its depth, the corners at the range's ends
+        j0, j1 = tj0[q], tj1[q]
         ic, jc = (i0 + i1 - 1) // 2, (j0 + j1 - 1) // 2
-        near, far_z = np.inf, 0.0
+        near, far_z, holes = np.float32(np.inf), np.float32(0.0), False
         for j in range(j0, j1):
             near = min(near, zlo[j])
             far_z = max(far_z, zhi[j])
+            holes |= zero[j] != 0
+        near64, far64 = np.float64(near), np.float64(far_z)
+        if holes:
+            near64, far64 = min(near64, far), max(far64, far)
         p = 9 * q
         pi[p], pj[p], pz[p] = ic, jc, depth[ic, jc]
         for e in range(8):
             pi[p + 1 + e] = i0 if e & 1 == 0 else i1 - 1
             pj[p + 1 + e] = j0 if e & 2 == 0 else j1 - 1
-            pz[p + 1 + e] = near if e < 4 else far_z
-    _flow_points(pi, pj, pz, 9 * n_tiles, intr, R, t, far, max_len, fu, fv, fok)
-    shared = np.empty(n_tiles, dtype=np.bool_)
+            pz[p + 1 + e] = near64 if e < 4 else far64
+    _flow_points(pi, pj, pz, 9 * n, cam, far, max_len, fu, fv, fok)
     tol2 = tolerance * tolerance
-    for q in range(n_tiles):
+    for q in range(n):
         p = 9 * q
         a, b = np.float64(fu[p]), np.float64(fv[p])
         t_a[q], t_b[q] = fu[p], fv[p]
@@ -558,7 +570,6 @@ def _band_tiles(depth, i0, i1, tw, intr, R, t, far, max_len, tolerance, zlo, zhi
             da, db = np.float64(fu[p + e]) - a, np.float64(fv[p + e]) - b
             ok &= fok[p + e] & (da * da + db * db <= tol2)
         shared[q] = ok
-    return shared
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -572,8 +583,8 @@ def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix, flow):
     (column), the samples outside the image left out, halves rounded up. The image is cut in ``BLUR_TILE``
     tiles; one whose pixels' flows are all within ``BLUR_FLOW_TOLERANCE`` px of its centre's (the rotation's
     smooth field, no depth step that the translation resolves) takes that flow for all its pixels, whose
-    runs then share their ends: each run is one pass of prefix-sum differences over a tile row. The other
-    tiles take each pixel's own flow. ``prefix`` is an (H, W + 1 + 2 pad) uint64 scratch for the row sums
+    runs then share their ends: each run is one pass of prefix-sum differences over a tile row. A tile that
+    fails is tested again in halves (``BLUR_SPLITS`` times); what still fails takes each pixel's own flow. ``prefix`` is an (H, W + 1 + 2 pad) uint64 scratch for the row sums
     (pad = ``blur_pad(max_len)``), the channels in 21-bit lanes of one integer; ``flow``, when (H, W, 2)
     float32, receives the flow each pixel was blurred with.
     """
@@ -585,26 +596,47 @@ def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix, flow):
         raise ValueError("motion_blur: prefix must be (H, W + 1 + 2 blur_pad(max_len))")
     keep_flow = flow.shape[0] == h and flow.shape[1] == w and flow.shape[2] == 2
     _row_prefix(rgb, prefix, pad)
+    cam = (np.float64(intr[0]), np.float64(intr[1]), np.float64(intr[2]), np.float64(intr[3]),
+           np.float64(R[0, 0]), np.float64(R[0, 1]), np.float64(R[0, 2]), np.float64(R[1, 0]), np.float64(R[1, 1]),
+           np.float64(R[1, 2]), np.float64(R[2, 0]), np.float64(R[2, 1]), np.float64(R[2, 2]),
+           np.float64(t[0]), np.float64(t[1]), np.float64(t[2]))
     cols = np.zeros((1, 1), dtype=np.uint64)  # the column sums, made when a mostly vertical motion needs them
     magic = division_magic(int(np.rint(max_len)) + 1)  # up to the longest segment's count
     th, tw = BLUR_TILE
     n_tiles = (w + tw - 1) // tw
-    kind = np.empty(n_tiles, dtype=np.int64)  # 0: shared mostly horizontal flow, 1: shared, 2: each pixel's own
-    t_a = np.empty(n_tiles, dtype=np.float32)
-    t_b = np.empty(n_tiles, dtype=np.float32)
-    t_runs = np.empty(n_tiles, dtype=np.int64)
-    t_step = np.empty(n_tiles, dtype=np.int64)
-    t_back = np.empty(n_tiles, dtype=np.bool_)
-    t_ks = np.empty((n_tiles, pad + 2), dtype=np.int64)  # each tile's run ends (at most m + 1 runs)
+    n_max = n_tiles << BLUR_SPLITS  # a band's tiles, once those that fail are split
+    tj0 = np.empty(n_max, dtype=np.int64)  # the band's tiles: columns, centre flow, whether it is shared
+    tj1 = np.empty(n_max, dtype=np.int64)
+    t_a = np.empty(n_max, dtype=np.float32)
+    t_b = np.empty(n_max, dtype=np.float32)
+    t_shared = np.empty(n_max, dtype=np.bool_)
+    tested = np.empty(n_max, dtype=np.bool_)
+    uj0 = np.empty(n_max, dtype=np.int64)  # the next level's list
+    uj1 = np.empty(n_max, dtype=np.int64)
+    u_a = np.empty(n_max, dtype=np.float32)
+    u_b = np.empty(n_max, dtype=np.float32)
+    u_shared = np.empty(n_max, dtype=np.bool_)
+    u_tested = np.empty(n_max, dtype=np.bool_)
+    hj0 = np.empty(n_max, dtype=np.int64)  # the tiles under test and their results
+    hj1 = np.empty(n_max, dtype=np.int64)
+    h_a = np.empty(n_max, dtype=np.float32)
+    h_b = np.empty(n_max, dtype=np.float32)
+    h_shared = np.empty(n_max, dtype=np.bool_)
+    kind = np.empty(n_max, dtype=np.int64)  # 0: shared mostly horizontal flow, 1: shared, 2: each pixel's own
+    t_runs = np.empty(n_max, dtype=np.int64)
+    t_step = np.empty(n_max, dtype=np.int64)
+    t_back = np.empty(n_max, dtype=np.bool_)
+    t_ks = np.empty((n_max, pad + 2), dtype=np.int64)  # each tile's run ends (at most m + 1 runs)
     ks = np.empty(pad + 2, dtype=np.int64)
-    zlo = np.empty(w, dtype=np.float64)  # each column's depth range over a band of tiles
-    zhi = np.empty(w, dtype=np.float64)
-    pi = np.empty(9 * n_tiles, dtype=np.int64)  # the band's test points and their flows
-    pj = np.empty(9 * n_tiles, dtype=np.int64)
-    pz = np.empty(9 * n_tiles, dtype=np.float64)
-    fu = np.empty(9 * n_tiles, dtype=np.float32)
-    fv = np.empty(9 * n_tiles, dtype=np.float32)
-    fok = np.empty(9 * n_tiles, dtype=np.bool_)
+    zlo = np.empty(w, dtype=np.float32)  # each column's depth range over a band of tiles, and its holes
+    zhi = np.empty(w, dtype=np.float32)
+    zero = np.empty(w, dtype=np.uint8)
+    pi = np.empty(9 * n_max, dtype=np.int64)  # the test points and their flows
+    pj = np.empty(9 * n_max, dtype=np.int64)
+    pz = np.empty(9 * n_max, dtype=np.float64)
+    fu = np.empty(9 * n_max, dtype=np.float32)
+    fv = np.empty(9 * n_max, dtype=np.float32)
+    fok = np.empty(9 * n_max, dtype=np.bool_)
     totals = np.empty(w, dtype=np.uint64)
     du = np.empty(w, dtype=np.float32)
     dv = np.empty(w, dtype=np.float32)
@@ -616,12 +648,45 @@ def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix, flow):
     flat = out.reshape(h, w * nc)
     for i0 in range(0, h, th):
         i1 = min(i0 + th, h)
-        shared = _band_tiles(depth, i0, i1, tw, intr, R, t, far, max_len, BLUR_FLOW_TOLERANCE, zlo, zhi, pi, pj, pz,
-                             fu, fv, fok, t_a, t_b)
-        for q in range(n_tiles):
-            j0, j1 = q * tw, min(q * tw + tw, w)
+        _band_depths(depth, i0, i1, zlo, zhi, zero)
+        n = n_tiles
+        for q in range(n):
+            tj0[q], tj1[q], tested[q] = q * tw, min(q * tw + tw, w), False
+        for level in range(BLUR_SPLITS + 1):  # test the new tiles; split those that fail in halves, up to a limit
+            k = 0
+            for q in range(n):
+                if not tested[q]:
+                    hj0[k], hj1[k] = tj0[q], tj1[q]
+                    k += 1
+            _test_tiles(depth, i0, i1, hj0, hj1, k, zlo, zhi, zero, cam, far, max_len, BLUR_FLOW_TOLERANCE,
+                        pi, pj, pz, fu, fv, fok, h_a, h_b, h_shared)
+            k = 0
+            for q in range(n):
+                if not tested[q]:
+                    t_a[q], t_b[q], t_shared[q] = h_a[k], h_b[k], h_shared[k]
+                    k += 1
+            if level == BLUR_SPLITS:
+                break
+            n_next = 0  # the next list: each failed tile of this level as its two halves, untested
+            for q in range(n):
+                if not tested[q] and not t_shared[q] and tj1[q] - tj0[q] >= 2:
+                    mid = (tj0[q] + tj1[q]) // 2
+                    uj0[n_next], uj1[n_next], u_tested[n_next] = tj0[q], mid, False
+                    uj0[n_next + 1], uj1[n_next + 1], u_tested[n_next + 1] = mid, tj1[q], False
+                    n_next += 2
+                else:
+                    uj0[n_next], uj1[n_next], u_tested[n_next] = tj0[q], tj1[q], True
+                    u_a[n_next], u_b[n_next], u_shared[n_next] = t_a[q], t_b[q], t_shared[q]
+                    n_next += 1
+            if n_next == n:
+                break
+            n = n_next
+            tj0[:n], tj1[:n], tested[:n] = uj0[:n], uj1[:n], u_tested[:n]
+            t_a[:n], t_b[:n], t_shared[:n] = u_a[:n], u_b[:n], u_shared[:n]
+        for q in range(n):
+            j0, j1 = tj0[q], tj1[q]
             a, b = t_a[q], t_b[q]
-            kind[q] = (0 if abs(a) >= abs(b) else 1) if shared[q] else 2
+            kind[q] = (0 if abs(a) >= abs(b) else 1) if t_shared[q] else 2
             if kind[q] == 0:
                 m, t_step[q], t_runs[q] = _segment(a, b, t_ks[q])
                 t_back[q] = a > 0
@@ -633,8 +698,8 @@ def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix, flow):
                     flow[i0:i1, j0:j1, 0] = a
                     flow[i0:i1, j0:j1, 1] = b
         for i in range(i0, i1):
-            for q in range(n_tiles):
-                j0, j1 = q * tw, min(q * tw + tw, w)
+            for q in range(n):
+                j0, j1 = tj0[q], tj1[q]
                 if kind[q] == 0:  # the tile's runs, each over the tile row at once
                     step, back = t_step[q], t_back[q]
                     totals[j0:j1] = 0
@@ -650,7 +715,7 @@ def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix, flow):
                         k0 = k1 + 1
                     continue
                 if kind[q] == 2:  # each pixel's own flow
-                    _flow_row(depth, i, j0, j1, intr, R, t, far, max_len, du, dv)
+                    _flow_row(depth, i, j0, j1, cam, far, max_len, du, dv)
                 else:
                     du[j0:j1] = t_a[q]
                     dv[j0:j1] = t_b[q]
