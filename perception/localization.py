@@ -1,11 +1,13 @@
 """Planar localisation in the map frame: wheel odometry predicts, point-to-plane ICP against a voxel map corrects.
 
 The map frame is the world frame. A session starts at a known pose (the robot's dock); from there the
-odometry increment predicts the base pose and each frame's depth points (all cameras, base frame, on a voxel
-grid) are registered with open3d's point-to-plane ICP (Tukey loss) against the map near the robot. The
-result is kept planar (x, y, yaw: the base drives on a flat floor) and accepted only if it fits well and lies
-near the prediction; then the frame's points fill the map's empty voxels. The map persists over sessions, so
-later visits localise against what earlier visits mapped.
+odometry increment predicts the base pose and its covariance (an EKF on x, y, yaw), and each frame's depth points
+(all cameras, base frame, floor and low clutter removed, on a voxel grid) are registered by a planar Gauss-Newton
+point-to-plane ICP (Tukey loss) against the map near the robot. The registration updates the prediction as a
+Kalman measurement with its Gauss-Newton covariance, so directions the scene leaves unconstrained keep the
+odometry; the heading is further updated by the dominant direction of the frame's vertical surfaces against the
+one seen at the dock, which keeps odometry's main error, its heading, from bending the map. The frame's points
+then join the map, which persists over sessions, so later visits localise against what earlier visits mapped.
 """
 
 from __future__ import annotations
@@ -49,27 +51,45 @@ class LocalizerConfig:
     max_range: float = 4.0  # horizontal range (base frame) of the points registered to the map
     map_range: float = 6.0  # depth (and range) of the points that enter the map: farther than max_range, so that the
     # map reaches past the registered points' range (else its edge, which moves with the robot, pulls it back)
-    min_height: float = 0.03  # base-frame z: points below are the floor, which fixes no planar motion
+    min_height: float = 0.3  # base-frame z: points below are the floor (which fixes no planar motion, and whose
+    # depth noise at grazing incidence beyond 3 m is decimetres) and low clutter
     stride: int = 2  # every stride-th pixel of each row and column is back-projected
-    max_correspondence: float = 0.15  # ICP pairs farther apart are ignored
-    tukey: float = 0.1  # Tukey loss scale of the point-to-plane residuals
-    iterations: int = 20
+    max_correspondence: float = 0.15  # ICP pairs farther apart are ignored (the finest stage)
+    tukey: float = 0.1  # Tukey loss scale of the point-to-plane residuals (the finest stage)
+    coarse: tuple[float, ...] = ()  # earlier stages at these multiples of max_correspondence and tukey: a
+    # frame whose prediction is off by more than the fine window still converges
+    iterations: int = 20  # per stage
     submap_radius: float = 6.0  # map voxels within this distance of the robot are the ICP target
     min_fitness: float = 0.4  # share of scan points with a pair, below which the correction is refused
     max_correction: float = 0.3  # m, corrections larger than this from the odometry prediction are refused
     max_map_points: int = 2_000_000
-    gain: float = 0.3  # share of the ICP correction taken per frame (a complementary filter with the odometry)
+    odometry_sigma: tuple[float, float] = (0.003, 0.004)  # m and rad per step: the prediction's noise (x, y; yaw)
+    registration_inflation: float = 3.0  # the registration's covariance is this times its Gauss-Newton one
+    # (residual variance times the inverse Hessian), which neighbouring points' correlated depth errors make
+    # too confident
     normal_radius: float = 0.15  # neighbourhood of the map's normals
+    heading_sigma: float = 0.05  # rad, noise of the yaw measured from the structure's dominant direction (0: off)
+    heading_reference_frames: int = 5  # the first frames of each session (at the dock, the pose known) set the
+    # map's structure direction for the heading update
+    heading_min_concentration: float = 0.5  # modulus of _structure's mean below which a frame gives no heading
 
     def __post_init__(self) -> None:
         for name in ("voxel", "max_range", "map_range", "normal_radius", "max_correspondence", "tukey", "submap_radius",
                      "max_correction"):
             check_number(name, getattr(self, name))
         check_number("min_height", self.min_height, allow_zero=True)
+        check_number("heading_sigma", self.heading_sigma, allow_zero=True)
+        check_number("heading_min_concentration", self.heading_min_concentration)
         check_positive_int("stride", self.stride)
+        check_positive_int("heading_reference_frames", self.heading_reference_frames)
         check_positive_int("iterations", self.iterations)
         check_positive_int("max_map_points", self.max_map_points)
-        for name in ("min_fitness", "gain"):
+        if len(self.odometry_sigma) != 2:
+            raise ValueError(f"odometry_sigma must be (m, rad) per step, got {self.odometry_sigma!r}")
+        for v in self.odometry_sigma:
+            check_number("odometry_sigma", v)
+        check_number("registration_inflation", self.registration_inflation)
+        for name in ("min_fitness",):
             if not 0.0 <= check_number(name, getattr(self, name), allow_zero=True) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
 
@@ -100,6 +120,9 @@ class Localizer:
         self._map_rng = np.zeros(0)
         self._n = 0
         self.T_map_base = np.eye(4)
+        self.covariance = np.zeros((3, 3))  # of (x, y, yaw) in the map frame
+        self._frames = 0  # updates since start()
+        self._reference: complex | None = None  # the structure's exp(4i phi) mean in the map frame (see _structure)
         self._odom: np.ndarray | None = None
         self.accepted = self.refused = 0
 
@@ -116,6 +139,8 @@ class Localizer:
             raise ValueError(f"start: pose must be a finite (x, y, yaw) and odom a finite (x, y, yaw, ...), got "
                              f"{pose!r}, {odom!r}")
         self.T_map_base = planar(*p)
+        self.covariance = np.zeros((3, 3))
+        self._frames = 0
         self._odom = o[:3].copy()
         return self.T_map_base.copy()
 
@@ -132,13 +157,57 @@ class Localizer:
             raise ValueError(f"odom must be a finite (x, y, yaw, ...) vector, got {odom!r}")
         pred = self.T_map_base @ odometry_delta(self._odom, o)
         self._odom = o[:3].copy()
+        self._frames += 1
+        self._predict_covariance(pred)
         pts = self._scan(depths)
         est = pred
         if self._n and len(pts.points) >= 30:
             est = self._register(pts, pred)
+        est = self._heading_update(pts, est)
         self.T_map_base = planar(*planar_of(est))
         self._insert(pts)
         return self.T_map_base.copy()
+
+    def _structure(self, scan: o3d.geometry.PointCloud) -> complex | None:
+        """Mean of exp(4i phi) over the scan's vertical surfaces' normal headings phi (base frame): its angle is
+        their dominant direction modulo 90 deg, its modulus how strongly they share it; None without such surfaces."""
+        cfg = self.config
+        if not cfg.heading_sigma or not scan.has_normals():
+            return None
+        n = np.asarray(scan.normals)
+        p = np.asarray(scan.points)
+        ok = (np.hypot(n[:, 0], n[:, 1]) > 0.9) & (np.hypot(p[:, 0], p[:, 1]) <= cfg.max_range)
+        if ok.sum() < 30:
+            return None
+        return complex(np.mean(np.exp(4j * np.arctan2(n[ok, 1], n[ok, 0]))))
+
+    def _heading_update(self, scan: o3d.geometry.PointCloud, est: np.ndarray) -> np.ndarray:
+        """Kalman update of the yaw by the structure's dominant direction against the map's (a warehouse's racks
+        and walls share two perpendicular directions): the reference is taken where the pose is known (the dock),
+        so the heading, odometry's main error, stays absolute instead of drifting with the map."""
+        cfg = self.config
+        m = self._structure(scan)
+        if m is None or abs(m) < cfg.heading_min_concentration:
+            return est
+        x, y, th = planar_of(est)
+        if self._frames <= cfg.heading_reference_frames:
+            self._reference = (self._reference or 0j) + m * complex(math.cos(4 * th), math.sin(4 * th))
+            return est
+        if self._reference is None:
+            return est
+        innovation = math.remainder(np.angle(self._reference) - np.angle(m) - 4 * th, 2 * math.pi) / 4
+        P = self.covariance
+        k = P[:, 2] / (P[2, 2] + cfg.heading_sigma ** 2)
+        dx = k * innovation
+        self.covariance = P - np.outer(k, P[2, :])
+        return planar(x + dx[0], y + dx[1], th + dx[2])
+
+    def _predict_covariance(self, pred: np.ndarray) -> None:
+        """EKF propagation of the (x, y, yaw) covariance: a heading error swings the step's translation."""
+        sxy, syaw = self.config.odometry_sigma
+        d = pred[:2, 3] - self.T_map_base[:2, 3]
+        F = np.array([[1.0, 0.0, -d[1]], [0.0, 1.0, d[0]], [0.0, 0.0, 1.0]])
+        self.covariance = F @ self.covariance @ F.T + np.diag([sxy * sxy, sxy * sxy, syaw * syaw])
 
     # ------------------------------------------------------------------ internals
     def _scan(self, depths: dict[str, np.ndarray]) -> o3d.geometry.PointCloud:
@@ -192,11 +261,32 @@ class Localizer:
             self.refused += 1
             return pred
         x, y, th = planar_of(pred)
-        fit = 0.0
-        for _ in range(cfg.iterations):
+        fit, info = 0.0, None
+        for scale in (*cfg.coarse, 1.0):
+            x, y, th, fit, info = self._gauss_newton(src, tree, tp, tn, (x, y, th), scale * cfg.max_correspondence,
+                                                     scale * cfg.tukey)
+        T = planar(x, y, th)
+        if info is None or fit < cfg.min_fitness or np.hypot(*(T[:2, 3] - pred[:2, 3])) > cfg.max_correction:
+            self.refused += 1
+            return pred
+        self.accepted += 1
+        # Kalman update of the prediction (covariance P) by the registration (covariance R): directions the
+        # scene leaves unconstrained (along a uniform aisle) keep the odometry.
+        px, py, pth = planar_of(pred)
+        R = cfg.registration_inflation * np.linalg.inv(info)
+        P = self.covariance
+        gain = P @ np.linalg.inv(P + R)
+        dx = gain @ np.array([x - px, y - py, math.remainder(th - pth, 2 * math.pi)])
+        self.covariance = (np.eye(3) - gain) @ P
+        return planar(px + dx[0], py + dx[1], pth + dx[2])
+
+    def _gauss_newton(self, src, tree, tp, tn, pose, max_corr, tukey):
+        x, y, th = pose
+        fit, info = 0.0, None
+        for _ in range(self.config.iterations):
             c, s = math.cos(th), math.sin(th)
             p = src @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T + (x, y, 0.0)
-            d, j = tree.query(p, distance_upper_bound=cfg.max_correspondence)
+            d, j = tree.query(p, distance_upper_bound=max_corr)
             ok = np.isfinite(d)
             fit = float(ok.mean())
             if ok.sum() < 30:
@@ -205,20 +295,14 @@ class Localizer:
             r = np.einsum("ij,ij->i", n, pp - q)
             dth = np.column_stack([-s * ps[:, 0] - c * ps[:, 1], c * ps[:, 0] - s * ps[:, 1]])
             J = np.column_stack([n[:, 0], n[:, 1], n[:, 0] * dth[:, 0] + n[:, 1] * dth[:, 1]])
-            w = np.where(np.abs(r) < cfg.tukey, (1.0 - (r / cfg.tukey) ** 2) ** 2, 0.0)
+            w = np.where(np.abs(r) < tukey, (1.0 - (r / tukey) ** 2) ** 2, 0.0)
             A = J.T @ (J * w[:, None]) + 1e-9 * np.eye(3)
             step = -np.linalg.solve(A, J.T @ (w * r))
+            info = A / max(float(np.sum(w * r * r) / max(np.sum(w), 1e-9)), 1e-6)
             x, y, th = x + step[0], y + step[1], th + step[2]
             if np.abs(step[:2]).max() < 1e-4 and abs(step[2]) < 1e-5:
                 break
-        T = planar(x, y, th)
-        if fit < cfg.min_fitness or np.hypot(*(T[:2, 3] - pred[:2, 3])) > cfg.max_correction:
-            self.refused += 1
-            return pred
-        self.accepted += 1
-        g = cfg.gain
-        px, py, pth = planar_of(pred)
-        return planar(px + g * (x - px), py + g * (y - py), pth + g * math.remainder(th - pth, 2 * math.pi))
+        return x, y, th, fit, info
 
     def _insert(self, scan: o3d.geometry.PointCloud) -> None:
         """Each scan point joins its map voxel's running mean weighted by 1/range^4 (averaging the depth noise)."""

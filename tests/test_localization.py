@@ -71,14 +71,73 @@ def test_a_later_session_localises_against_the_earlier_map():
     assert np.sqrt(np.mean(np.square(err))) < np.sqrt(np.mean(np.square(odo)))
 
 
+def corridor() -> o3d.t.geometry.RaycastingScene:
+    """Two 2 m high walls along +x, 3.2 m apart: a uniform aisle."""
+    scene = o3d.t.geometry.RaycastingScene()
+    for y in (1.5, -1.7):
+        mesh = o3d.geometry.TriangleMesh.create_box(20.0, 0.2, 2.0).translate((0.0, y, 0.0))
+        scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
+    return scene
+
+
+def drive_yaw(loc: Localizer, scene, steps: int, yaw_drift: float) -> list[float]:
+    """Drive along +x at 0.1 m a step with odometry whose yaw gains yaw_drift a step; |yaw error| per step."""
+    truth, odom = np.array([0.5, 0.0, 0.0]), np.zeros(3)
+    loc.start(tuple(truth), odom)
+    loc.update(odom, {"top": render(scene, planar(*truth))})
+    err = []
+    for _ in range(steps):
+        truth, odom = truth + (0.1, 0.0, 0.0), odom + (0.1, 0.0, yaw_drift)
+        err.append(abs(planar_of(loc.update(odom, {"top": render(scene, planar(*truth))}))[2]))
+    return err
+
+
+def test_the_structure_direction_bounds_the_heading_without_registration():
+    # every registration refused (max_correction ~ 0): only odometry and the walls' direction against the dock's
+    scene = corridor()
+    on = Localizer({"top": (K, T_BO)}, LocalizerConfig(max_correction=1e-9))
+    off = Localizer({"top": (K, T_BO)}, LocalizerConfig(max_correction=1e-9, heading_sigma=0.0))
+    err_on, err_off = drive_yaw(on, scene, 60, 0.004), drive_yaw(off, scene, 60, 0.004)
+    assert on.accepted == 0 and off.accepted == 0
+    assert err_off[-1] > 0.23  # odometry's 0.24 rad
+    assert max(err_on) < 0.3 * err_off[-1]
+
+
+def test_the_covariance_follows_the_kalman_filter():
+    scene = warehouse_like()
+    loc = Localizer({"top": (K, T_BO)})
+    loc.start((0.5, 0.0, 0.0), np.zeros(3))
+    assert np.allclose(loc.covariance, 0.0)
+    loc.update(np.zeros(3), {"top": render(scene, planar(0.5, 0.0, 0.0))})
+    sxy, syaw = loc.config.odometry_sigma
+    assert np.allclose(np.diag(loc.covariance), [sxy ** 2, sxy ** 2, syaw ** 2])  # the first frame: no map yet
+    blind = Localizer({"top": (K, T_BO)}, LocalizerConfig(max_correction=1e-9, heading_sigma=0.0))
+    blind.start((0.0, 0.0, 0.0), np.zeros(3))
+    for i in range(1, 11):
+        blind.update(np.array([0.1 * i, 0.0, 0.0]), {"top": np.zeros((H, W), np.float32)})
+    P = blind.covariance  # prediction only: the heading's variance swings the lateral one as the base drives
+    assert P[1, 1] > 10 * sxy ** 2 and P[1, 2] > 0 and np.isclose(P[2, 2], 10 * syaw ** 2)
+    assert np.all(np.linalg.eigvalsh(P) > 0)
+    for _ in range(5):
+        loc.update(np.zeros(3), {"top": render(scene, planar(0.5, 0.0, 0.0))})
+    assert np.all(np.diag(loc.covariance) < np.diag(P))  # the registrations shrink it
+    assert np.all(np.linalg.eigvalsh(loc.covariance) > 0)
+
+
 def test_helpers_and_bad_input():
     a, b = np.array([1.0, 2.0, 0.3]), np.array([1.5, 2.2, 0.5])
     assert np.allclose(planar(*a) @ odometry_delta(a, b), planar(*b))
     assert np.allclose(planar_of(planar(*b)), b)
     with pytest.raises(ValueError, match="cameras"):
         Localizer({})
-    with pytest.raises(ValueError, match="gain"):
-        LocalizerConfig(gain=1.5)
+    with pytest.raises(ValueError, match="min_fitness"):
+        LocalizerConfig(min_fitness=1.5)
+    with pytest.raises(ValueError, match="odometry_sigma"):
+        LocalizerConfig(odometry_sigma=(0.003,))
+    with pytest.raises(ValueError, match="heading_sigma"):
+        LocalizerConfig(heading_sigma=-0.1)
+    with pytest.raises(ValueError, match="registration_inflation"):
+        LocalizerConfig(registration_inflation=0.0)
     loc = Localizer({"top": (K, T_BO)})
     with pytest.raises(RuntimeError, match="start"):
         loc.update(np.zeros(3), {"top": np.zeros((H, W), np.float32)})
