@@ -1,7 +1,8 @@
 """Planar localisation in the map frame: wheel odometry predicts, point-to-plane ICP against a voxel map corrects.
 
 The map frame is the world frame. A session starts at a known pose (the robot's dock); from there the
-odometry increment predicts the base pose and its covariance (an EKF on x, y, yaw), and each frame's depth points
+odometry increment predicts the base pose and its covariance (an EKF on x, y, yaw and the odometry's heading drift
+per metre, which unequal wheels make systematic within a session), and each frame's depth points
 (all cameras, base frame, floor and low clutter removed, on a voxel grid) are registered by a planar Gauss-Newton
 point-to-plane ICP (Tukey loss) against the map near the robot. The registration updates the prediction as a
 Kalman measurement with its Gauss-Newton covariance, so directions the scene leaves unconstrained keep the
@@ -68,6 +69,8 @@ class LocalizerConfig:
     # (residual variance times the inverse Hessian), which neighbouring points' correlated depth errors make
     # too confident
     normal_radius: float = 0.15  # neighbourhood of the map's normals
+    drift_sigma: float = 0.02  # rad/m, prior of the odometry's heading drift per metre driven (0: not estimated)
+    drift_walk: float = 1e-5  # rad/m per step, its random walk (while drift_sigma > 0)
     heading_sigma: float = 0.05  # rad, noise of the yaw measured from the structure's dominant direction (0: off)
     heading_reference_frames: int = 5  # the first frames of each session (at the dock, the pose known) set the
     # map's structure direction for the heading update
@@ -79,6 +82,8 @@ class LocalizerConfig:
             check_number(name, getattr(self, name))
         check_number("min_height", self.min_height, allow_zero=True)
         check_number("heading_sigma", self.heading_sigma, allow_zero=True)
+        for name in ("drift_sigma", "drift_walk"):
+            check_number(name, getattr(self, name), allow_zero=True)
         check_number("heading_min_concentration", self.heading_min_concentration)
         check_positive_int("stride", self.stride)
         check_positive_int("heading_reference_frames", self.heading_reference_frames)
@@ -120,7 +125,8 @@ class Localizer:
         self._map_rng = np.zeros(0)
         self._n = 0
         self.T_map_base = np.eye(4)
-        self.covariance = np.zeros((3, 3))  # of (x, y, yaw) in the map frame
+        self._P = np.zeros((4, 4))  # covariance of (x, y, yaw, drift) in the map frame
+        self.drift = 0.0  # rad per metre driven forward: the odometry's heading bias (unequal wheels), estimated
         self._frames = 0  # updates since start()
         self._reference: complex | None = None  # the structure's exp(4i phi) mean in the map frame (see _structure)
         self._odom: np.ndarray | None = None
@@ -139,10 +145,16 @@ class Localizer:
             raise ValueError(f"start: pose must be a finite (x, y, yaw) and odom a finite (x, y, yaw, ...), got "
                              f"{pose!r}, {odom!r}")
         self.T_map_base = planar(*p)
-        self.covariance = np.zeros((3, 3))
+        self._P = np.diag([0.0, 0.0, 0.0, self.config.drift_sigma ** 2])
+        self.drift = 0.0  # wheels may have changed between sessions: estimated afresh
         self._frames = 0
         self._odom = o[:3].copy()
         return self.T_map_base.copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Covariance (3, 3) of the pose estimate (x, y, yaw) in the map frame."""
+        return self._P[:3, :3].copy()
 
     def camera_pose(self, name: str) -> np.ndarray:
         """T_map_optical of a camera at the current estimate."""
@@ -155,10 +167,11 @@ class Localizer:
         o = np.asarray(odom, np.float64)
         if o.ndim != 1 or o.shape[0] < 3 or not np.all(np.isfinite(o[:3])):
             raise ValueError(f"odom must be a finite (x, y, yaw, ...) vector, got {odom!r}")
-        pred = self.T_map_base @ odometry_delta(self._odom, o)
+        dx, dy, dth = planar_of(odometry_delta(self._odom, o))
+        pred = self.T_map_base @ planar(dx, dy, dth + self.drift * dx)
         self._odom = o[:3].copy()
         self._frames += 1
-        self._predict_covariance(pred)
+        self._predict_covariance(pred, dx)
         pts = self._scan(depths)
         est = pred
         if self._n and len(pts.points) >= 30:
@@ -196,18 +209,28 @@ class Localizer:
         if self._reference is None:
             return est
         innovation = math.remainder(np.angle(self._reference) - np.angle(m) - 4 * th, 2 * math.pi) / 4
-        P = self.covariance
-        k = P[:, 2] / (P[2, 2] + cfg.heading_sigma ** 2)
-        dx = k * innovation
-        self.covariance = P - np.outer(k, P[2, :])
-        return planar(x + dx[0], y + dx[1], th + dx[2])
+        return self._correct(est, np.array([[0.0, 0.0, 1.0, 0.0]]), np.array([innovation]),
+                             np.array([[cfg.heading_sigma ** 2]]))
 
-    def _predict_covariance(self, pred: np.ndarray) -> None:
-        """EKF propagation of the (x, y, yaw) covariance: a heading error swings the step's translation."""
+    def _predict_covariance(self, pred: np.ndarray, forward: float) -> None:
+        """EKF propagation: a heading error swings the step's translation, the drift turns the heading per metre."""
         sxy, syaw = self.config.odometry_sigma
+        walk = self.config.drift_walk if self.config.drift_sigma else 0.0
         d = pred[:2, 3] - self.T_map_base[:2, 3]
-        F = np.array([[1.0, 0.0, -d[1]], [0.0, 1.0, d[0]], [0.0, 0.0, 1.0]])
-        self.covariance = F @ self.covariance @ F.T + np.diag([sxy * sxy, sxy * sxy, syaw * syaw])
+        F = np.eye(4)
+        F[0, 2], F[1, 2], F[2, 3] = -d[1], d[0], forward
+        self._P = F @ self._P @ F.T + np.diag([sxy * sxy, sxy * sxy, syaw * syaw, walk * walk])
+
+    def _correct(self, est: np.ndarray, H: np.ndarray, innovation: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """Kalman update of (pose, drift) by a measurement of H @ state with covariance R; the corrected pose."""
+        P = self._P
+        gain = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+        dx = gain @ innovation
+        self._P = (np.eye(4) - gain @ H) @ P
+        self._P = 0.5 * (self._P + self._P.T)
+        self.drift += float(dx[3])
+        x, y, th = planar_of(est)
+        return planar(x + dx[0], y + dx[1], th + dx[2])
 
     # ------------------------------------------------------------------ internals
     def _scan(self, depths: dict[str, np.ndarray]) -> o3d.geometry.PointCloud:
@@ -273,12 +296,8 @@ class Localizer:
         # Kalman update of the prediction (covariance P) by the registration (covariance R): directions the
         # scene leaves unconstrained (along a uniform aisle) keep the odometry.
         px, py, pth = planar_of(pred)
-        R = cfg.registration_inflation * np.linalg.inv(info)
-        P = self.covariance
-        gain = P @ np.linalg.inv(P + R)
-        dx = gain @ np.array([x - px, y - py, math.remainder(th - pth, 2 * math.pi)])
-        self.covariance = (np.eye(3) - gain) @ P
-        return planar(px + dx[0], py + dx[1], pth + dx[2])
+        return self._correct(pred, np.eye(3, 4), np.array([x - px, y - py, math.remainder(th - pth, 2 * math.pi)]),
+                             cfg.registration_inflation * np.linalg.inv(info))
 
     def _gauss_newton(self, src, tree, tp, tn, pose, max_corr, tukey):
         x, y, th = pose

@@ -103,6 +103,18 @@ def test_the_structure_direction_bounds_the_heading_without_registration():
     assert max(err_on) < 0.3 * err_off[-1]
 
 
+def test_the_heading_drift_per_metre_is_estimated():
+    # unequal wheels turn the odometry's heading by 0.004 rad every 0.1 m: -0.04 rad/m is the correction
+    scene = corridor()
+    est = Localizer({"top": (K, T_BO)}, LocalizerConfig(max_correction=1e-9))
+    fixed = Localizer({"top": (K, T_BO)}, LocalizerConfig(max_correction=1e-9, drift_sigma=0.0))
+    err_est, err_fixed = drive_yaw(est, scene, 60, 0.004), drive_yaw(fixed, scene, 60, 0.004)
+    assert abs(est.drift + 0.04) < 0.01 and fixed.drift == 0.0
+    assert np.mean(err_est[-20:]) < 0.5 * np.mean(err_fixed[-20:])
+    est.start((0.5, 0.0, 0.0), np.zeros(3))  # a new session: the wheels may have changed
+    assert est.drift == 0.0 and est._P[3, 3] == pytest.approx(est.config.drift_sigma ** 2)
+
+
 def test_the_covariance_follows_the_kalman_filter():
     scene = warehouse_like()
     loc = Localizer({"top": (K, T_BO)})
@@ -111,7 +123,8 @@ def test_the_covariance_follows_the_kalman_filter():
     loc.update(np.zeros(3), {"top": render(scene, planar(0.5, 0.0, 0.0))})
     sxy, syaw = loc.config.odometry_sigma
     assert np.allclose(np.diag(loc.covariance), [sxy ** 2, sxy ** 2, syaw ** 2])  # the first frame: no map yet
-    blind = Localizer({"top": (K, T_BO)}, LocalizerConfig(max_correction=1e-9, heading_sigma=0.0))
+    blind = Localizer({"top": (K, T_BO)}, LocalizerConfig(max_correction=1e-9, heading_sigma=0.0,
+                                                         drift_sigma=0.0))
     blind.start((0.0, 0.0, 0.0), np.zeros(3))
     for i in range(1, 11):
         blind.update(np.array([0.1 * i, 0.0, 0.0]), {"top": np.zeros((H, W), np.float32)})
@@ -136,6 +149,8 @@ def test_helpers_and_bad_input():
         LocalizerConfig(odometry_sigma=(0.003,))
     with pytest.raises(ValueError, match="heading_sigma"):
         LocalizerConfig(heading_sigma=-0.1)
+    with pytest.raises(ValueError, match="drift_sigma"):
+        LocalizerConfig(drift_sigma=-1.0)
     with pytest.raises(ValueError, match="registration_inflation"):
         LocalizerConfig(registration_inflation=0.0)
     loc = Localizer({"top": (K, T_BO)})
