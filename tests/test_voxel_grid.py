@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from perception.kernels import cos_sin_third, eigen33, eigen33_cubic, morton
+from perception.segmentation import voxel_grid
 from perception.segmentation.voxel_grid import voxelize
 from perception.segmentation.voxel_normals import compute_voxel_normals
 
@@ -43,10 +44,13 @@ def _clouds():
     return {"compact": compact, "wide": wide, "planes": planes}
 
 
-@pytest.mark.parametrize("name", ["compact", "wide", "planes"])
-def test_neighbour_lists_match_brute_force(name: str) -> None:
+@pytest.mark.parametrize("name, hashed", [("compact", False), ("wide", True), ("planes", True)])
+def test_neighbour_lists_match_brute_force(name: str, hashed: bool, monkeypatch) -> None:
     pts = _clouds()[name]
+    probes, build = [], voxel_grid._rank_hash  # the hash table's builds: each cloud takes its named path
+    monkeypatch.setattr(voxel_grid, "_rank_hash", lambda *a: probes.append(1) or build(*a))
     g = voxelize(pts, np.zeros((len(pts), 3), np.uint8), 0.01)
+    assert bool(probes) == hashed
     mort = [morton(*k) for k in g.keys.tolist()]
     assert mort == sorted(mort)
     got = [g.nbr_idx[g.nbr_ptr[r]:g.nbr_ptr[r + 1]].tolist() for r in range(len(g.keys))]

@@ -39,8 +39,9 @@ def exposure_motion(T_prev: np.ndarray, T_now: np.ndarray, fraction: float) -> t
     if not 0.0 < fraction <= 1.0:
         raise ValueError(f"fraction: expected in (0, 1], got {fraction!r}")
     delta = np.linalg.inv(np.asarray(T_prev, dtype=np.float64)) @ np.asarray(T_now, dtype=np.float64)
-    # now -> prev is delta; the exposure's start is the same screw a `fraction` of the way
-    rot = Rotation.from_matrix(delta[:3, :3]).as_rotvec() * fraction
+    # now -> prev is delta; the exposure's start is the same screw a `fraction` of the way. Poses are rigid
+    # (products of rotations, orthonormal to rounding), so scipy's orthogonality check is skipped
+    rot = Rotation.from_matrix(delta[:3, :3], assume_valid=True).as_rotvec() * fraction
     return Rotation.from_rotvec(rot).as_matrix(), delta[:3, 3] * fraction
 
 
@@ -50,19 +51,17 @@ def moves(R: np.ndarray, t: np.ndarray, K: np.ndarray, size: tuple[int, int], de
     corners, edge midpoints and centre, at the nearest depth in ``depth`` and at ``far``."""
     near = positive_min(np.ascontiguousarray(depth, dtype=np.float32), far)
     w, h = size
-    u = np.array([0.0, w / 2, w, 0.0, w / 2, w, 0.0, w / 2, w])
-    v = np.array([0.0, 0.0, 0.0, h / 2, h / 2, h / 2, h, h, h])
+    u = np.array([0.0, w / 2, w, 0.0, w / 2, w, 0.0, w / 2, w] * 2)
+    v = np.array([0.0, 0.0, 0.0, h / 2, h / 2, h / 2, h, h, h] * 2)
     K = np.asarray(K, dtype=np.float64)
-    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)])
-    for z in (near, far):
-        s = R @ (rays * z) + np.asarray(t, dtype=np.float64)[:, None]
-        if np.any(s[2] <= 1e-6):
-            return True
-        du = K[0, 0] * s[0] / s[2] + K[0, 2] - u
-        dv = K[1, 1] * s[1] / s[2] + K[1, 2] - v
-        if np.any(np.hypot(du, dv) >= threshold):
-            return True
-    return False
+    z = np.repeat([near, far], 9)  # the nine points at both depths in one product
+    pts = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z])
+    s = R @ pts + np.asarray(t, dtype=np.float64)[:, None]
+    if np.any(s[2] <= 1e-6):
+        return True
+    du = K[0, 0] * s[0] / s[2] + K[0, 2] - u
+    dv = K[1, 1] * s[1] / s[2] + K[1, 2] - v
+    return bool(np.any(du * du + dv * dv >= threshold * threshold))
 
 
 def blur(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray, far: float
