@@ -29,7 +29,7 @@ from numba import njit
 
 from perception.kernels import insert_best
 
-__all__ = ["CHUNK", "SearchIndex", "block_sums", "nearest_super", "search"]
+__all__ = ["CHUNK", "SearchIndex", "block_sums", "chi_square_into", "nearest_super", "search"]
 
 _REL_SLACK = 1e-6  # pruning slack against the rounding of the (fastmath) lower bounds
 _ABS_SLACK = 1e-12
@@ -161,6 +161,21 @@ def _thr32(thr):  # pragma: no cover - compiled
     # A float32 partial sum above this proves the exact float64 distance > thr (no overflow: inf > finite).
     lim = (thr + _ABS32) * (1.0 + 2.0 * _EPS32)
     return np.float32(np.inf) if lim >= 3e38 else np.float32(lim)
+
+
+@njit(cache=True, nogil=True)
+def chi_square_into(A, B, out):  # pragma: no cover - compiled
+    # Every distance between rows of A and B (float32 in, summed in float64 in bin order), into out.
+    for i in range(A.shape[0]):
+        for j in range(B.shape[0]):
+            acc = 0.0
+            for b in range(A.shape[1]):
+                a = np.float64(A[i, b])
+                x = np.float64(B[j, b])
+                t = a + x
+                if t > 0.0:
+                    acc += (a - x) * (a - x) / t
+            out[i, j] = acc
 
 
 @njit(cache=True, nogil=True)

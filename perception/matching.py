@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from perception.checks import check_positive_int
-from perception.chi2_search import CHUNK, SearchIndex, block_sums, nearest_super, search
+from perception.chi2_search import CHUNK, SearchIndex, block_sums, chi_square_into, nearest_super, search
 
 __all__ = ["DEFAULT_THRESHOLD", "VFHIndex", "brute_force_query", "check_descriptors", "check_ids", "chi_square"]
 
@@ -56,13 +56,10 @@ def check_ids(ids: object, n: int) -> np.ndarray:
 
 def chi_square(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Chi-square distances between rows of ``a`` (M, D) and rows of ``b`` (N, D) -> (M, N) float64."""
-    A = check_descriptors(a, "a").astype(np.float64)
-    B = check_descriptors(b, "b", A.shape[1]).astype(np.float64)
+    A = check_descriptors(a, "a")
+    B = check_descriptors(b, "b", A.shape[1])
     out = np.empty((A.shape[0], B.shape[0]))
-    for i in range(A.shape[0]):
-        s = A[i] + B
-        t = np.divide((A[i] - B) ** 2, s, out=np.zeros_like(B), where=s > 0)
-        out[i] = np.cumsum(t, axis=1)[:, -1] if B.shape[1] else 0.0  # sequential sum, as the index sums
+    chi_square_into(A, B, out)
     return out
 
 
