@@ -181,6 +181,7 @@ def test_out_of_range_actions_are_clipped():
         b.close()
 
 
+@pytest.mark.slow  # 12 s; 60-step rollouts are pinned to fixed digests in the fast suite (test_pinned_digests)
 def test_determinism_same_process():
     assert rollout_digest(7, 200) == rollout_digest(7, 200)
 
