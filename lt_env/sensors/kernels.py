@@ -584,9 +584,10 @@ def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix, flow):
     tiles; one whose pixels' flows are all within ``BLUR_FLOW_TOLERANCE`` px of its centre's (the rotation's
     smooth field, no depth step that the translation resolves) takes that flow for all its pixels, whose
     runs then share their ends: each run is one pass of prefix-sum differences over a tile row. A tile that
-    fails is tested again in halves (``BLUR_SPLITS`` times); what still fails takes each pixel's own flow. ``prefix`` is an (H, W + 1 + 2 pad) uint64 scratch for the row sums
-    (pad = ``blur_pad(max_len)``), the channels in 21-bit lanes of one integer; ``flow``, when (H, W, 2)
-    float32, receives the flow each pixel was blurred with.
+    fails is tested again in halves (``BLUR_SPLITS`` times); what still fails takes each pixel's own flow.
+    ``prefix`` is an (H, W + 1 + 2 pad) uint64 scratch for the row sums (pad = ``blur_pad(max_len)``), the
+    channels in 21-bit lanes of one integer; ``flow``, when (H, W, 2) float32, receives the flow each pixel
+    was blurred with.
     """
     h, w, nc = rgb.shape
     if nc > 3 or not max_len <= 4000.0:
