@@ -703,16 +703,23 @@ def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix, flow):
                 j0, j1 = tj0[q], tj1[q]
                 if kind[q] == 0:  # the tile's runs, each over the tile row at once
                     step, back = t_step[q], t_back[q]
-                    totals[j0:j1] = 0
+                    tt = totals[j0:j1]
                     k0 = 0
+                    first = True  # the first run that has samples sets the sums, the others add to them
                     for r in range(t_runs[q]):
                         k1 = t_ks[q, r]
                         if k1 >= k0:
                             line = prefix[min(max(i + step * r, 0), h - 1)]
-                            hi = pad + (1 - k0 if back else k1 + 1)
-                            lo = pad + (-k1 if back else k0)
-                            for j in range(j0, j1):
-                                totals[j] += line[hi + j] - line[lo + j]
+                            hi = pad + j0 + (1 - k0 if back else k1 + 1)
+                            lo = pad + j0 + (-k1 if back else k0)
+                            lh, ll = line[hi: hi + j1 - j0], line[lo: lo + j1 - j0]  # views: short loops vectorise
+                            if first:
+                                for x in range(j1 - j0):
+                                    tt[x] = lh[x] - ll[x]
+                            else:
+                                for x in range(j1 - j0):
+                                    tt[x] += lh[x] - ll[x]
+                            first = False
                         k0 = k1 + 1
                     continue
                 if kind[q] == 2:  # each pixel's own flow
