@@ -10,6 +10,10 @@ import numba as nb
 import numpy as np
 
 __all__ = [
+    "BLUR_FLOW_TOLERANCE",
+    "BLUR_SPLITS",
+    "BLUR_TILE",
+    "blur_pad",
     "box_field",
     "d435_noise",
     "linearize_depth_into",
