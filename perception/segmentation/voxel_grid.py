@@ -260,7 +260,7 @@ def _runs_per_point(g, valid, origin, res, chunks, chunk):
 
 
 _AHEAD_PTS = 8  # points ahead whose data are prefetched in the gathers
-DENSE_TABLE_CELLS = 1 << 18  # column-table cells allowed beyond 16 a voxel (1 MB of int32)
+_DENSE_TABLE_CELLS = 1 << 18  # column-table cells allowed beyond 16 a voxel (1 MB of int32)
 _RUNS_PER_POINT = 0.8  # above this many runs per point voxelize sorts the points, else it hashes the runs
 
 
@@ -465,7 +465,7 @@ def voxelize(
             first, codes, ok = _hash_voxels(pc, size)
         rank, keys = _grid_order(codes, ny, nz)
         point_voxel, xyz, rgb, cnt = _grid_means(first, rank, p32, c32)
-    max_size = 16 * len(keys) + DENSE_TABLE_CELLS  # else probe a hash table: slower, but memory stays O(n)
+    max_size = 16 * len(keys) + _DENSE_TABLE_CELLS  # else probe a hash table: slower, but memory stays O(n)
     if nx * ny <= max_size:
         colmap, cols, tab = _column_table(keys, nx, ny, max_size)
     else:
