@@ -272,9 +272,12 @@ class Localizer:
         cfg = self.config
         xy = pred[:2, 3]
         mean = self._map_sum[: self._n] / self._map_cnt[: self._n, None]
-        near = np.flatnonzero(np.hypot(*(mean[:, :2] - xy).T) < cfg.submap_radius)
+        d = mean[:, :2] - xy
+        r = cfg.submap_radius
+        box = np.flatnonzero((np.abs(d[:, 0]) < r) & (np.abs(d[:, 1]) < r))  # the disc's square first: hypot is slow
+        near = box[np.hypot(d[box, 0], d[box, 1]) < r]
         tp, tn = mean[near], self._map_nrm[near]
-        tree = cKDTree(tp)
+        tree = cKDTree(tp, balanced_tree=False, compact_nodes=False)  # built every frame: ~2x faster, the same pairs
         if tp.shape[0] < 30:
             self.refused += 1
             return pred
