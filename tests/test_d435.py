@@ -21,10 +21,11 @@ from support import SMALL, rollout_digest
 
 from lt_env.config import CameraConfig, ColourConfig, ConfigError, DepthNoiseConfig
 from lt_env.scenario import ScenarioError, load_scenario
+from lt_env.sensors.blur_kernels import BLUR_FLOW_TOLERANCE, blur_pad, division_magic, motion_blur
 from lt_env.sensors.colour_sensor import auto_exposure, colour_noise, noise_by_level, noise_table
 from lt_env.sensors.d435 import StereoDepthNoise, axial_equivalent, depth_noise_for
 from lt_env.sensors.depth_noise import D435DepthNoise, depth_edges
-from lt_env.sensors.kernels import BLUR_FLOW_TOLERANCE, blur_pad, division_magic, motion_blur, positive_min
+from lt_env.sensors.kernels import positive_min
 from lt_env.sensors.motion_blur import blur, exposure_motion, moves
 from lt_env.world.materials import LOW_IR_RETURN
 from lt_env.world.spec import world_spec

@@ -15,7 +15,8 @@ import threading
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from lt_env.sensors.kernels import blur_pad, motion_blur, positive_min
+from lt_env.sensors.blur_kernels import blur_pad, motion_blur
+from lt_env.sensors.kernels import positive_min
 
 __all__ = ["MAX_BLUR_PX", "blur", "exposure_motion", "moves"]
 
@@ -26,7 +27,7 @@ _NO_FLOW = np.empty((0, 0, 2), dtype=np.float32)  # the kernel's flow output, no
 
 
 def _prefix_buffer(h: int, w: int) -> np.ndarray:
-    """This thread's uint64 scratch for :func:`~lt_env.sensors.kernels.motion_blur`'s padded row sums."""
+    """This thread's uint64 scratch for :func:`~lt_env.sensors.blur_kernels.motion_blur`'s padded row sums."""
     shape = (h, w + 1 + 2 * blur_pad(MAX_BLUR_PX))
     buf = getattr(_scratch, "prefix", None)
     if buf is None or buf.shape != shape:
