@@ -384,17 +384,22 @@ def _scene_depth(rng, h, w):
 
 
 @nb.njit
+def _segment_of(a, b):
+    """A pixel's segment from its flow (a, b): along columns or rows, its main and cross extent, its sample
+    count - 1 and the main direction's sign."""
+    hor = abs(a) >= abs(b)
+    md, cd = (a, b) if hor else (b, a)
+    return hor, md, cd, int(np.rint(abs(md))), 1 if md > 0 else -1
+
+
+@nb.njit
 def _blur_by_samples(rgb, du, dv):
     """The blur's definition, one sample per pixel step along the motion (the kernel sums runs instead)."""
     h, w, nc = rgb.shape
     out = np.empty_like(rgb)
     for i in range(h):
         for j in range(w):
-            a, b = du[i, j], dv[i, j]
-            hor = abs(a) >= abs(b)
-            md, cd = (a, b) if hor else (b, a)
-            m = int(np.rint(abs(md)))
-            sign = 1 if md > 0 else -1
+            hor, md, cd, m, sign = _segment_of(du[i, j], dv[i, j])
             tot = np.zeros(nc)
             cnt = 0
             for k in range(m + 1):
@@ -440,13 +445,9 @@ def _blur_by_runs(rgb, du, dv):
     out = np.empty_like(rgb)
     for i in range(h):
         for j in range(w):
-            a, b = du[i, j], dv[i, j]
-            hor = abs(a) >= abs(b)
-            md, cd = (a, b) if hor else (b, a)
-            m = int(np.rint(abs(md)))
+            hor, md, cd, m, sign = _segment_of(du[i, j], dv[i, j])
             main0, cross0 = (j, i) if hor else (i, j)
             n_main, n_cross = (w, h) if hor else (h, w)
-            sign = 1 if md > 0 else -1
             slope = cd / max(m, 1)
             last = int(np.floor(0.5 - m * slope))  # the last sample's line, relative to the pixel's
             step = -1 if last < 0 else 1
