@@ -254,6 +254,11 @@ class ObservationConfig:
     scan_beams: int = 32  # "scan": range bins across the image width
     scan_rows: int = 12  # "scan": rows of the depth image read, evenly spaced
     scan_heights: tuple[float, float] = (0.05, 2.0)  # m above the floor: points between count as obstacles
+    # "scan": past scans kept in the odom frame (0: none); > 0 appends the nearest remembered obstacle in each of
+    # scan_sectors sectors all around the base (lt_env.sensors.scan_memory), / max_range
+    scan_memory: int = 0
+    scan_sectors: int = 16  # "scan" with scan_memory: sectors of 360 deg / scan_sectors, the first behind (-180 deg)
+    scan_memory_range: float = 1.2  # m, "scan" with scan_memory: only points nearer than this when seen are kept
 
 
 @dataclass(frozen=True)
@@ -439,7 +444,11 @@ def _validate_observation(cfg: EnvConfig, fail) -> None:
         fail("observation.profile", ob.profile, f"expected one of {list(PROFILES)}")
     if ob.max_range <= 0:
         fail("observation.max_range", ob.max_range, "must be > 0")
-    for key in ("depth_downscale", "scan_beams", "scan_rows"):
+    if ob.scan_memory < 0:
+        fail("observation.scan_memory", ob.scan_memory, "must be >= 0 (0: no memory)")
+    if not ob.scan_memory_range > 0:
+        fail("observation.scan_memory_range", ob.scan_memory_range, "must be > 0")
+    for key in ("depth_downscale", "scan_beams", "scan_rows", "scan_sectors"):
         if getattr(ob, key) < 1:
             fail(f"observation.{key}", getattr(ob, key), "must be >= 1")
     lo, hi = ob.scan_heights

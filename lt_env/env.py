@@ -186,6 +186,7 @@ class LTWarehouseEnv(gym.Env):
         self._time = 0.0
         self._collisions = []
         self.task.reset()
+        self._observation.reset()
         self._has_reset = True
         obs = self._observe()
         return obs, self._info({})

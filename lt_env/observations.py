@@ -6,7 +6,8 @@ frame and the task's features into what the agent gets:
 - ``rgbd``: the sensors' dict (``rgb_<cam>`` uint8, ``depth_<cam>`` float32 metres, ``odom``) plus the task's keys
   (PointNav's ``goal``); ``LTWarehouse-v0``'s observation.
 - ``depth``: ``depth_<cam>`` uint8 (h, w, 1) images (0 invalid, 255 at ``max_range``) and ``state``.
-- ``scan``: a laser-like range vector from rows of one camera's depth image, then the ``state`` vector (flat Box).
+- ``scan``: a laser-like range vector from rows of one camera's depth image (with ``scan_memory``, the nearest
+  obstacles remembered all around), then the ``state`` vector (flat Box).
 - ``state``: the task's features (from odometry) and the odometry (flat Box).
 
 Each profile brings the sensor settings it is made for (``SENSOR_DEFAULTS``; for ChangeFind, whose measure looks
@@ -24,6 +25,7 @@ from gymnasium import spaces
 
 from lt_env.config import ObservationConfig
 from lt_env.sensors.range_scan import RangeScanner
+from lt_env.sensors.scan_memory import ScanMemory
 
 if TYPE_CHECKING:
     from lt_env.env import LTWarehouseEnv
@@ -83,6 +85,9 @@ class ObservationType:
     def observe(self, sensors: dict[str, np.ndarray]) -> Any:
         raise NotImplementedError
 
+    def reset(self) -> None:
+        """A new episode starts (before its first ``observe``): profiles with a memory forget."""
+
     # the state vector the light profiles share: the task's features, then the odometry
     def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = self.env.task.features_bounds()
@@ -121,7 +126,8 @@ class StateObservation(ObservationType):
 
 
 class ScanObservation(ObservationType):
-    """``scan_beams`` ranges / ``max_range`` in [0, 1] from ``scan_rows`` rows of one camera, then the state."""
+    """``scan_beams`` ranges / ``max_range`` in [0, 1] from ``scan_rows`` rows of one camera, with ``scan_memory``
+    the ``scan_sectors`` nearest remembered ranges all around / ``max_range``, then the state."""
 
     name = "scan"
 
@@ -130,16 +136,26 @@ class ScanObservation(ObservationType):
         self.camera = config.scan_camera or env.config.cameras[0]
         self.scanner = RangeScanner.for_camera(env, self.camera, config.scan_beams, config.scan_rows,
                                                config.scan_heights, config.max_range)
+        self.memory = ScanMemory(config.scan_memory, config.scan_sectors, config.scan_memory_range,
+                                 config.max_range) if config.scan_memory else None
 
     def space(self) -> spaces.Box:
         lo, hi = self.state_bounds()
-        n = self.config.scan_beams
+        n = self.config.scan_beams + (self.config.scan_sectors if self.memory is not None else 0)
         return spaces.Box(np.concatenate([np.zeros(n, np.float32), lo]), np.concatenate([np.ones(n, np.float32), hi]),
                           dtype=np.float32)
 
+    def reset(self) -> None:
+        if self.memory is not None:
+            self.memory.reset()
+
     def observe(self, sensors: dict[str, np.ndarray]) -> np.ndarray:
-        r = self.scanner.scan(sensors[f"depth_{self.camera}"])
-        return np.concatenate([(r / self.config.max_range).astype(np.float32), self.state(sensors)])
+        depth = sensors[f"depth_{self.camera}"]
+        parts = [(self.scanner.scan(depth) / self.config.max_range).astype(np.float32)]
+        if self.memory is not None:
+            ring = self.memory.update(self.scanner.points(depth), sensors["odom"])
+            parts.append((ring / self.config.max_range).astype(np.float32))
+        return np.concatenate([*parts, self.state(sensors)])
 
 
 class DepthObservation(ObservationType):

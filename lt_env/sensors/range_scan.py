@@ -49,14 +49,32 @@ class RangeScanner:
 
     def scan(self, depth: np.ndarray) -> np.ndarray:
         """Ranges (m, float64, ``beams``) of a depth image (metres, 0 = invalid)."""
-        d = np.asarray(depth)
+        r = self._column_ranges(np.asarray(depth))[0].min(axis=0)
+        return np.minimum(np.minimum.reduceat(r, self._starts), self.max_range)
+
+    def points(self, depth: np.ndarray) -> np.ndarray:
+        """Base-frame (x, y) of each beam's nearest obstacle point, (``beams``, 2) float64, NaN where the beam
+        has none nearer than ``max_range``: where the ranges of :meth:`scan` were measured."""
+        r, p = self._column_ranges(np.asarray(depth))
+        cols = np.arange(r.shape[1])
+        row = r.argmin(axis=0)
+        rc = r[row, cols]
+        out = np.full((self.beams, 2), np.nan)
+        ends = np.append(self._starts[1:], r.shape[1])
+        for k, (a, b) in enumerate(zip(self._starts, ends, strict=True)):
+            c = a + int(rc[a:b].argmin())
+            if rc[c] < self.max_range:
+                out[k] = p[0, row[c], c], p[1, row[c], c]
+        return out
+
+    def _column_ranges(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Horizontal range (inf: no obstacle) of every read pixel, (rows, W), and its base-frame point."""
         if d.shape != (self.size[1], self.size[0]):
             raise ValueError(f"depth image must have shape {(self.size[1], self.size[0])}, got {d.shape}")
         d = d[self.rows].astype(np.float64)
         p = self._rays * d + self._origin[:, None, None]
         ok = (d > 0) & (p[2] >= self.heights[0]) & (p[2] <= self.heights[1])
-        r = np.where(ok, np.hypot(p[0], p[1]), np.inf).min(axis=0)
-        return np.minimum(np.minimum.reduceat(r, self._starts), self.max_range)
+        return np.where(ok, np.hypot(p[0], p[1]), np.inf), p
 
     @classmethod
     def for_camera(cls, env, camera: str, beams: int, rows: int, heights: Sequence[float] = (0.05, 2.0),
