@@ -131,6 +131,11 @@ class RobotConfig:
     urdf: str = "robots/cob4_base.urdf"  # relative to assets/
     max_linear_speed: float = 1.0  # m/s, |vx|, |vy| at action 1
     max_angular_speed: float = 1.5  # rad/s, |wz| at action 1
+    # Shares of max_linear_speed at action vx = -1 (backwards) and |vy| = 1 (sideways): below 1 the base moves
+    # mostly where its cameras look, as Habitat's PointNav agents (forward and turns) and nav stacks with a
+    # forward-only sensor (move_base's backward speed limit) do
+    reverse_share: float = 1.0
+    lateral_share: float = 1.0
     max_linear_accel: float = 1.5  # m/s^2
     max_angular_accel: float = 3.0  # rad/s^2
     wheel_radius: float = 0.06  # m
@@ -360,6 +365,10 @@ def validate(cfg: EnvConfig) -> None:
     for key, value in positive.items():
         if value <= 0:
             fail(key, value, "must be > 0")
+    for key in ("reverse_share", "lateral_share"):
+        value = getattr(cfg.robot, key)
+        if not 0.0 <= value <= 1.0:
+            fail(f"robot.{key}", value, "must be in [0, 1]")
     ratio = cfg.physics_hz / cfg.control_hz
     if abs(ratio - round(ratio)) > 1e-9:
         fail("control_hz", f"{cfg.physics_hz}/{cfg.control_hz}", "physics_hz / control_hz must be an integer")

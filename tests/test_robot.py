@@ -361,3 +361,25 @@ def test_frames_agree_with_pybullet_link_states(world):
         np.testing.assert_allclose(T[:3, 3], state[4], atol=1e-9)
         R = np.asarray(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
         np.testing.assert_allclose(T[:3, :3], R, atol=1e-6)  # PyBullet reports link orientations to ~1e-7
+
+
+def test_reverse_and_lateral_shares_scale_backwards_and_sideways_only(world):
+    c, _ = world
+    robot = OmniBase(c, RobotConfig(reverse_share=0.25, lateral_share=0.5), DEFAULT_MOUNTS)
+    robot.set_command((-1.0, -1.0, 1.0))
+    np.testing.assert_allclose(robot.target_twist, [-0.25, -0.5, CFG.max_angular_speed])
+    robot.set_command((0.8, 0.4, -0.5))
+    np.testing.assert_allclose(robot.target_twist, [0.8, 0.2, -0.5 * CFG.max_angular_speed])
+    _run(robot, c, (-1.0, 0.0, 0.0), 30)  # 1 s: past the accel ramp
+    assert robot.twist[0] == pytest.approx(-0.25, abs=0.01)
+    full = _robot(world)
+    full.set_command((-0.3, 0.7, 0.0))
+    assert full.target_twist.tolist() == [-0.3 * CFG.max_linear_speed, 0.7 * CFG.max_linear_speed, 0.0]
+
+
+def test_bad_shares_name_their_key():
+    from lt_env.config import ConfigError, make_config
+
+    for key in ("reverse_share", "lateral_share"):
+        with pytest.raises(ConfigError, match=f"robot.{key}"):
+            make_config(robot={key: 1.5})

@@ -231,13 +231,16 @@ class OmniBase:
         self._set_wheels([0.0, 0.0, 0.0])
 
     def set_command(self, action: np.ndarray | Sequence[float]) -> None:
-        """Set the target twist from a normalised action ``(vx, vy, wz)`` in [-1, 1]^3 (clipped)."""
+        """Set the target twist from a normalised action ``(vx, vy, wz)`` in [-1, 1]^3 (clipped); backwards and
+        sideways scaled by ``reverse_share`` and ``lateral_share``."""
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (3,) or not np.all(np.isfinite(a)):
             raise ValueError(f"action: expected 3 finite numbers, got {action!r}")
         ax, ay, aw = (min(1.0, max(-1.0, v)) for v in a.tolist())
         cfg = self.config
-        self._target = (ax * cfg.max_linear_speed, ay * cfg.max_linear_speed, aw * cfg.max_angular_speed)
+        back = cfg.reverse_share if ax < 0.0 else 1.0
+        self._target = (ax * cfg.max_linear_speed * back, ay * cfg.max_linear_speed * cfg.lateral_share,
+                        aw * cfg.max_angular_speed)
 
     # -- physics loop ------------------------------------------------------------------------------
     def substep(self, dt: float) -> None:
