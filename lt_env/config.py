@@ -264,6 +264,10 @@ class ObservationConfig:
     scan_memory: int = 0
     scan_sectors: int = 16  # "scan" with scan_memory: sectors of 360 deg / scan_sectors, the first behind (-180 deg)
     scan_memory_range: float = 1.2  # m, "scan" with scan_memory: only points nearer than this when seen are kept
+    # light profiles: the state also holds the pose in the map frame as the robot knows it (the episode's start
+    # pose, which the robot is told, composed with odometry) and the goal's map position (PointNav), both / the
+    # building's half size
+    map_pose: bool = False
 
 
 @dataclass(frozen=True)

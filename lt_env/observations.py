@@ -8,7 +8,8 @@ frame and the task's features into what the agent gets:
 - ``depth``: ``depth_<cam>`` uint8 (h, w, 1) images (0 invalid, 255 at ``max_range``) and ``state``.
 - ``scan``: a laser-like range vector from rows of one camera's depth image (with ``scan_memory``, the nearest
   obstacles remembered all around), then the ``state`` vector (flat Box).
-- ``state``: the task's features (from odometry) and the odometry (flat Box).
+- ``state``: the task's features (from odometry) and the odometry (flat Box); with ``map_pose`` also the map pose
+  the robot knows (start pose and odometry) and the goal's map position.
 
 Each profile brings the sensor settings it is made for (``SENSOR_DEFAULTS``; for ChangeFind, whose measure looks
 through the cameras, ``scan`` and ``state`` keep both light cameras); keyword arguments given to ``gym.make`` win
@@ -30,8 +31,8 @@ from lt_env.sensors.scan_memory import ScanMemory
 if TYPE_CHECKING:
     from lt_env.env import LTWarehouseEnv
 
-__all__ = ["PROFILES", "SENSOR_DEFAULTS", "ObservationType", "make_observation", "odometry_features",
-           "sensor_defaults"]
+__all__ = ["PROFILES", "SENSOR_DEFAULTS", "ObservationType", "make_observation", "map_features",
+           "odometry_features", "sensor_defaults"]
 
 _POSE_SCALE = 30.0  # m, odometry x, y are divided by this (and clipped to [-1, 1])
 
@@ -71,6 +72,26 @@ def odometry_features(odom: np.ndarray, max_linear: float, max_angular: float) -
     return np.clip(f, -1.0, 1.0)
 
 
+def map_features(env: LTWarehouseEnv, odom: np.ndarray) -> np.ndarray:
+    """The pose in the map frame as the robot knows it, the episode's start pose composed with the odometry
+    ``odom``: x, y over the building's half size, cos, sin yaw; then the goal's map x, y (tasks with a goal in the
+    odom frame, ``goal_odom``), clipped to [-1, 1]."""
+    x0, y0, yaw0 = env.start_pose
+    xmin, ymin, xmax, ymax = env.scenario.bounds
+    cx, cy, hx, hy = (xmin + xmax) / 2.0, (ymin + ymax) / 2.0, (xmax - xmin) / 2.0, (ymax - ymin) / 2.0
+    c, s = math.cos(yaw0), math.sin(yaw0)
+
+    def in_map(px: float, py: float) -> list[float]:
+        return [(x0 + c * px - s * py - cx) / hx, (y0 + s * px + c * py - cy) / hy]
+
+    ox, oy, oyaw = (float(v) for v in odom[:3])
+    f = [*in_map(ox, oy), math.cos(yaw0 + oyaw), math.sin(yaw0 + oyaw)]
+    goal = getattr(env.task, "goal_odom", None)
+    if goal is not None:
+        f += in_map(float(goal[0]), float(goal[1]))
+    return np.clip(np.array(f, dtype=np.float32), -1.0, 1.0)
+
+
 class ObservationType:
     """A profile: the space of its observations and how a sensor frame becomes one."""
 
@@ -88,15 +109,19 @@ class ObservationType:
     def reset(self) -> None:
         """A new episode starts (before its first ``observe``): profiles with a memory forget."""
 
-    # the state vector the light profiles share: the task's features, then the odometry
+    # the state vector the light profiles share: the task's features, the odometry, with map_pose the map pose
     def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = self.env.task.features_bounds()
-        return np.concatenate([lo, -np.ones(7, np.float32)]), np.concatenate([hi, np.ones(7, np.float32)])
+        n = 7 + ((6 if hasattr(self.env.task, "goal_odom") else 4) if self.config.map_pose else 0)
+        return np.concatenate([lo, -np.ones(n, np.float32)]), np.concatenate([hi, np.ones(n, np.float32)])
 
     def state(self, sensors: dict[str, np.ndarray]) -> np.ndarray:
         robot = self.env.config.robot
         odo = odometry_features(sensors["odom"], robot.max_linear_speed, robot.max_angular_speed)
-        return np.concatenate([self.env.task.features(), odo]).astype(np.float32)
+        parts = [self.env.task.features(), odo]
+        if self.config.map_pose:
+            parts.append(map_features(self.env, sensors["odom"]))
+        return np.concatenate(parts).astype(np.float32)
 
 
 class RGBDObservation(ObservationType):

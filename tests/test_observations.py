@@ -93,3 +93,26 @@ def test_bad_profiles_and_scanner_arguments():
     sc = RangeScanner(np.eye(3), np.eye(4), (8, 6), beams=4, rows=2)
     with pytest.raises(ValueError, match="shape"):
         sc.scan(np.zeros((5, 8)))
+
+
+def test_map_pose_is_the_start_pose_composed_with_odometry():
+    env = gym.make("LTWarehouse-PointNav-v0", obs="state", odometry_noise=False, observation={"map_pose": True})
+    patrol = gym.make("LTWarehouse-Patrol-v0", obs="scan", observation={"map_pose": True})
+    try:
+        assert env.observation_space.shape == (10 + 6,) and patrol.observation_space.shape == (39 + 4,)
+        u = env.unwrapped
+        o, _ = env.reset(seed=5)
+        for _ in range(15):
+            o, *_ = env.step(np.array([0.6, 0.2, 0.4], np.float32))
+        assert env.observation_space.contains(o)
+        x, y, yaw = u.robot.pose2d()
+        # the building is 30 x 20 m around the origin; noise-free odometry tracks the true pose to millimetres
+        np.testing.assert_allclose(o[10:14], [x / 15.0, y / 10.0, math.cos(yaw), math.sin(yaw)], atol=2e-3)
+        np.testing.assert_allclose(o[14:], u.task.goal / (15.0, 10.0), atol=1e-6)
+        p, _ = patrol.reset(seed=5)
+        assert patrol.observation_space.contains(p)
+        sx, sy, syaw = patrol.unwrapped.start_pose
+        np.testing.assert_allclose(p[-4:], [sx / 15.0, sy / 10.0, math.cos(syaw), math.sin(syaw)], atol=1e-6)
+    finally:
+        env.close()
+        patrol.close()
