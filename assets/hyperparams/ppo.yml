@@ -15,6 +15,11 @@ LTWarehouse-PointNav-v0:
   ent_coef: 0.0
   policy_kwargs: {net_arch: [128, 128]}
   profiles:
+    # the scan remembers 3 s of obstacles all around, the state holds the map pose; a narrower first action noise
+    # (std e^-1 on actions in [-1, 1]): chosen on training seeds 0..49, BENCHMARKS.md "Learning"
+    scan:
+      env_kwargs: {observation: {scan_memory: 30, map_pose: true}}
+      policy_kwargs: {net_arch: [128, 128], log_std_init: -1.0}
     depth:
       policy: MultiInputPolicy
       n_steps: 256
