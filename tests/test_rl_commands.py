@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import gymnasium as gym
 import pytest
 import yaml
 
@@ -104,3 +105,17 @@ def test_confidence_intervals():
     assert wilson(0, 10)[1] == pytest.approx(0.0, abs=1e-12) and wilson(10, 10)[2] == pytest.approx(1.0)
     m, lo, hi = mean_ci([1.0, 2.0, 3.0])
     assert m == 2.0 and hi - m == pytest.approx(4.303 * 1.0 / 3 ** 0.5, rel=1e-3)
+
+
+def test_the_shipped_pointnav_scan_recipe_builds_its_env():
+    data, src = load_hyperparams("ppo")
+    entry = hyperparams_for(data, src, "LTWarehouse-PointNav-v0", "scan")
+    assert entry["env_kwargs"] == {"observation": {"scan_memory": 30, "map_pose": True}}
+    assert entry["policy_kwargs"]["net_arch"] == [128, 128], "the profile's policy_kwargs replace the entry's whole"
+    env = gym.make("LTWarehouse-PointNav-v0", obs="scan", **entry["env_kwargs"])
+    try:
+        assert env.observation_space.shape == (32 + 16 + 10 + 6,)
+        o, _ = env.reset(seed=0)
+        assert env.observation_space.contains(o)
+    finally:
+        env.close()
