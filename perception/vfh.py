@@ -264,8 +264,8 @@ def _vfh_segments(points, normals, order, starts, counts, vp, normalize_bins, no
         if k < 2:
             continue  # PCL's initCompute refuses fewer than 2 points: the row stays zero
         idx = order[starts[s]:starts[s] + k]
-        dense_p = True
-        dense_n = True
+        dense_p = np.bool_(True)  # not the literal True, which numba would compile _vfh_segment for as well
+        dense_n = np.bool_(True)
         for j in range(k):
             i = idx[j]
             for c in range(3):

@@ -355,8 +355,19 @@ def _exact_flow(intr, R, t, depth, far, cap):
     return (du * f).astype(np.float32), (dv * f).astype(np.float32)
 
 
-def _blurred_with_flow(rgb, depth, intr, R, t, cap, prefix_fill=None):
-    """The kernel's output and the flow it blurred each pixel with."""
+def _as_render_view(rgb):
+    """``rgb`` in a render's layout: the RGB view of an RGBA buffer (the layout the env's frames have)."""
+    if not rgb.flags.c_contiguous:
+        return rgb
+    rgba = np.zeros(rgb.shape[:2] + (4,), np.uint8)
+    rgba[:, :, :3] = rgb
+    return rgba[:, :, :3]
+
+
+def _blurred_with_flow(rgb, depth, intr, R, t, cap, prefix_fill=None, contiguous=False):
+    """The kernel's output and the flow it blurred each pixel with; ``rgb`` is given in a render's layout unless
+    ``contiguous``."""
+    rgb = np.ascontiguousarray(rgb) if contiguous else _as_render_view(rgb)
     h, w = depth.shape
     prefix = np.empty((h, w + 1 + 2 * blur_pad(cap)), np.uint64)
     if prefix_fill is not None:
@@ -503,9 +514,24 @@ def test_motion_blur_kernel_equals_the_run_by_run_sum_on_any_motion_and_layout()
         got, du, dv = _blurred_with_flow(rgb, depth, intr, R, t, cap)
         shared.append(_assert_flow_is_faithful(du, dv, exact_du, exact_dv))
         assert np.array_equal(got, _blur_by_runs(np.ascontiguousarray(rgb), du, dv))
-        again, _, _ = _blurred_with_flow(np.ascontiguousarray(rgb), depth, intr, R, t, cap, prefix_fill=7)
-        assert np.array_equal(got, again)
+        again, _, _ = _blurred_with_flow(rgb, depth, intr, R, t, cap, prefix_fill=7)
+        assert np.array_equal(got, again)  # the scratch's old contents do not matter
     assert max(shared) > 0.3 and min(shared) < 0.05  # both kinds of tile are exercised
+
+
+@pytest.mark.slow  # compiles the kernel a second time, for contiguous arrays
+def test_motion_blur_of_a_contiguous_image_equals_that_of_a_view():
+    rng = np.random.default_rng(8)
+    h, w = 48, 64
+    intr = np.array([60.0, 61.0, 31.7, 23.2])
+    for k in range(4):
+        rgb = rng.integers(0, 256, (h, w, 4), dtype=np.uint8)[:, :, :3]
+        depth = _scene_depth(rng, h, w)
+        R = Rotation.from_rotvec(rng.normal(0, (0.02, 0.1, 0.4)[k % 3], 3)).as_matrix()
+        t = rng.normal(0, 0.1, 3)
+        view, _, _ = _blurred_with_flow(rgb, depth, intr, R, t, 64.0)
+        dense, _, _ = _blurred_with_flow(rgb, depth, intr, R, t, 64.0, prefix_fill=7, contiguous=True)
+        assert np.array_equal(view, dense)
 
 
 def test_motion_blur_shares_a_flow_only_where_it_is_smooth():
@@ -555,11 +581,11 @@ def test_motion_blur_length_is_focal_length_times_turn_in_the_exposure():
     T1[:3, :3] = Rotation.from_rotvec([0.0, omega * dt, 0.0]).as_matrix()  # yaw about the optical y axis
     R, t = exposure_motion(T0, T1, t_exp / dt)
     assert moves(R, t, Ks, (w, h), depth, 10.0)
-    out = blur(rgb, depth, Ks, R, t, 10.0)
+    out = blur(_as_render_view(rgb), depth, Ks, R, t, 10.0)
     ramp = np.flatnonzero((out[h // 2, :, 0] > 5) & (out[h // 2, :, 0] < 195))
     assert len(ramp) + 1 == pytest.approx(300.0 * omega * t_exp, abs=1.5)
     assert not moves(np.eye(3), np.zeros(3), Ks, (w, h), depth, 10.0)
-    assert np.array_equal(blur(rgb, depth, Ks, np.eye(3), np.zeros(3), 10.0), rgb)
+    assert np.array_equal(blur(_as_render_view(rgb), depth, Ks, np.eye(3), np.zeros(3), 10.0), rgb)
 
 
 @pytest.mark.slow

@@ -86,8 +86,11 @@ def test_a_2mb_list_is_refused_at_once_with_a_short_message(tmp_path):
     err, dt = _timed_error(p)
     assert type(err) is ScenarioError and err.key == "<file>" and dt < 1.0, dt
     assert f"larger than the limit of {YAML_MAX_BYTES} bytes" in str(err) and YAML_MAX_BYTES_VAR in str(err)
-    # with the limit raised the list is parsed (libyaml) and refused by its key, the value cut short
-    err = _load_error(p, max_bytes=3_000_000)
+    # a long list under the limit is parsed (libyaml) and refused by its key, the value cut short
+    row = ", ".join(f"{i}.5" for i in range(21_000))
+    p.write_text(SMALL.replace("spawn: {x: -4.5, y: -2.0, yaw_deg: 0.0}", f"spawn: [[{row}]]"))
+    assert p.stat().st_size > 1.7e5
+    err = _load_error(p)
     assert type(err) is ScenarioError and err.key == "spawn" and len(str(err)) < 250, str(err)
 
 

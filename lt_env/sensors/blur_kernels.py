@@ -298,14 +298,14 @@ def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix, flow):
         for q in range(n):
             tj0[q], tj1[q], tested[q] = q * tw, min(q * tw + tw, w), False
         for level in range(BLUR_SPLITS + 1):  # test the new tiles; split those that fail in halves, up to a limit
-            k = 0
+            k = np.int64(0)  # a literal 0 would make numba compile _test_tiles for it as well
             for q in range(n):
                 if not tested[q]:
                     hj0[k], hj1[k] = tj0[q], tj1[q]
                     k += 1
             _test_tiles(depth, i0, i1, hj0, hj1, k, zlo, zhi, zero, cam, far, max_len, BLUR_FLOW_TOLERANCE,
                         pi, pj, pz, fu, fv, fok, h_a, h_b, h_shared)
-            k = 0
+            k = np.int64(0)
             for q in range(n):
                 if not tested[q]:
                     t_a[q], t_b[q], t_shared[q] = h_a[k], h_b[k], h_shared[k]

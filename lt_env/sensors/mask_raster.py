@@ -206,7 +206,7 @@ def rasterize_ids(PV, eye, poses, present, spheres, tris, planes, starts, width,
                 if poly[k, 3] + poly[k, 2] < 0 or poly[k, 3] - poly[k, 2] < 0:
                     n = 0
             if n == 0:  # crosses the near or the far plane
-                n = _clip_polygon(poly, 3, tmp, 1.0)
+                n = _clip_polygon(poly, np.int64(3), tmp, 1.0)  # int64: one compile for both calls
                 if n >= 3:
                     n = _clip_polygon(poly, n, tmp, -1.0)
                 if n < 3:

@@ -409,14 +409,14 @@ def _expand(seeds, gr, depth, work):
     seg0 = np.zeros(nh, np.int64)
     segn = np.zeros(nh, np.int64)
     segc = np.zeros(nh, np.int64)
-    used = 0
+    used = np.int64(0)  # not a literal 0: numba would compile _moved, _turn and _push for it as well
     # pending targets (due at once) per helper, linked lists: voxels it lost, and those of its seeding
     phead = np.full(nh, -1, np.int64)
     plen = np.zeros(nh, np.int64)
-    pused = 0
+    pused = np.int64(0)
     s = _State(owner, dist, mask, stolen, zombie, size, sums, nbad, cent, last_change, drift, seg0, segn, phead,
                plen)
-    b = _batch(1024)
+    b = _batch(np.int64(1024))
     bt = np.empty(1024, np.uint32)  # a turn's new targets
     for h in range(nh):
         n = seeds[h]
