@@ -124,7 +124,8 @@ def _fuse_parts(best, part_seg, starts, counts, sp, descriptors, samples, n_samp
                 sel = sel[:room]
         if sel.shape[0]:
             for r in range(sel.shape[0]):
-                samples[j, k + r] = sp[a + sel[r]]
+                for c in range(3):  # element by element: a row copy compiles numba's shape-mismatch error path
+                    samples[j, k + r, c] = sp[a + sel[r], c]
             k += sel.shape[0]
             n_samples[j] = k
             for c in range(3):

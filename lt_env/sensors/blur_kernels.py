@@ -326,8 +326,9 @@ def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix, flow):
             if n_next == n:
                 break
             n = n_next
-            tj0[:n], tj1[:n], tested[:n] = uj0[:n], uj1[:n], u_tested[:n]
-            t_a[:n], t_b[:n], t_shared[:n] = u_a[:n], u_b[:n], u_shared[:n]
+            for q in range(n):  # element by element: a slice copy compiles numba's shape-mismatch error path
+                tj0[q], tj1[q], tested[q] = uj0[q], uj1[q], u_tested[q]
+                t_a[q], t_b[q], t_shared[q] = u_a[q], u_b[q], u_shared[q]
         for q in range(n):
             j0, j1 = tj0[q], tj1[q]
             a, b = t_a[q], t_b[q]

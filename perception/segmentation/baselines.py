@@ -189,7 +189,8 @@ def _knn_normals(xyz, nbr):
         lam = smallest_eigenpair(cov, out)
         tr = cov[0, 0] + cov[1, 1] + cov[2, 2]
         curv[i] = abs(lam / tr) if tr > 0 else 0.0
-        normals[i] = out
+        # element by element: a row assignment compiles numba's shape-mismatch error path
+        normals[i, 0], normals[i, 1], normals[i, 2] = out[0], out[1], out[2]
     return normals, curv
 
 

@@ -322,8 +322,9 @@ def _grown(tv, tt, used, need):
     c2 = max(need, 2 * tv.shape[0])
     a2 = np.empty(c2, np.uint32)
     b2 = np.empty(c2)
-    a2[:used] = tv[:used]
-    b2[:used] = tt[:used]
+    for r in range(used):  # element by element: a slice copy compiles numba's shape-mismatch error path
+        a2[r] = tv[r]
+        b2[r] = tt[r]
     return a2, b2
 
 
@@ -377,7 +378,8 @@ def _target_pairs(alive, s, tv, pv, pn, gr):
                     mark[o] = h
                     if n == out.shape[0]:
                         bigger = np.empty((2 * n, 2), np.int64)
-                        bigger[:n] = out
+                        for r in range(n):
+                            bigger[r, 0], bigger[r, 1] = out[r, 0], out[r, 1]
                         out = bigger
                     out[n, 0], out[n, 1] = min(h, o), max(h, o)
                     n += 1

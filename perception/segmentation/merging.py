@@ -186,14 +186,18 @@ def _merge_loop(k, adj, w, threshold, lam, equalization, cdf_c, cdf_g, rgb_space
         parent[b] = a
         version[a] += 1
         cnt[a] += cnt[b]
-        s1[a] += s1[b]
-        s2[a] += s2[b]
-        srgb[a] += srgb[b]
-        rgb[a] = srgb[a] / cnt[a]
+        for c in range(3):  # element by element: a row assignment compiles numba's shape-mismatch error path
+            s1[a, c] += s1[b, c]
+            srgb[a, c] += srgb[b, c]
+            rgb[a, c] = srgb[a, c] / cnt[a]
+            for d in range(3):
+                s2[a, c, d] += s2[b, c, d]
         lab[a, 0], lab[a, 1], lab[a, 2] = lab_scalar(rgb[a, 0], rgb[a, 1], rgb[a, 2])
-        cen[a] = s1[a] / cnt[a]
+        for c in range(3):
+            cen[a, c] = s1[a, c] / cnt[a]
         plane_normal(cnt[a], s1[a], s2[a], cen[a], viewpoint, out)
-        nrm[a] = out
+        for c in range(3):
+            nrm[a, c] = out[c]
         m = 0  # the union of both lists as roots, without a and b
         for src in (a, b):
             for j in range(start[src], start[src] + length[src]):
@@ -204,7 +208,8 @@ def _merge_loop(k, adj, w, threshold, lam, equalization, cdf_c, cdf_g, rgb_space
                     m += 1
         if used + m > pool.shape[0]:
             bigger = np.empty(2 * (used + m), np.int64)
-            bigger[:used] = pool[:used]
+            for r in range(used):  # element by element: a slice copy compiles numba's shape-mismatch error path
+                bigger[r] = pool[r]
             pool = bigger
         start[a] = used
         length[a] = m
@@ -232,7 +237,7 @@ def _pca_normals(cnt, s1, s2, viewpoint, fallback):
             continue
         plane_normal(cnt[r], s1[r], s2[r], s1[r] / cnt[r], viewpoint, nrm)
         if np.isfinite(nrm[0]) and np.isfinite(nrm[1]) and np.isfinite(nrm[2]):
-            out[r] = nrm
+            out[r, 0], out[r, 1], out[r, 2] = nrm[0], nrm[1], nrm[2]
     return out
 
 
