@@ -127,14 +127,17 @@ def lookup_ids(seg, lut, rows, cols):
 
 @nb.njit(cache=True, nogil=True)
 def rgb_lut(rgb, lut):
-    """``out[..., c] = lut[rgb[..., c], c]`` for an H x W x 3 uint8 image and a 256 x 3 uint8 table."""
+    """``out[..., c] = lut[rgb[..., c], c]`` for an H x W x 3 uint8 image and a 256 x 3 uint8 table.
+
+    ``out`` is the RGB view of an RGBA buffer, the layout of a render's frames: the kernels that take the frame
+    next (motion blur, colour noise) then meet one layout and compile once."""
     h, w, _ = rgb.shape
-    out = np.empty((h, w, 3), dtype=np.uint8)
+    out = np.empty((h, w, 4), dtype=np.uint8)
     for i in range(h):
         for j in range(w):
             for c in range(3):
                 out[i, j, c] = lut[rgb[i, j, c], c]
-    return out
+    return out[:, :, :3]
 
 
 @nb.njit(cache=True, nogil=True)
