@@ -147,6 +147,7 @@ class PerceptionObservation(gym.Wrapper):
                 new[f"matches_{cam}"] = spaces.Box(-1, _ID_MAX, (n,), np.int64)
                 new[f"match_distance_{cam}"] = spaces.Box(0.0, np.inf, (n,), np.float32)
         self.observation_space = spaces.Dict(new)
+        self._infos: dict[str, dict] = {}  # camera_info per camera: K and the nominal mount never change
         self._clear()
 
     def _clear(self) -> None:
@@ -182,10 +183,16 @@ class PerceptionObservation(gym.Wrapper):
         obs, info = self._augment(obs, info, force=False)
         return obs, reward, terminated, truncated, info
 
+    def _info(self, cam: str) -> dict:
+        info = self._infos.get(cam)
+        if info is None:
+            info = self._infos[cam] = self.env.unwrapped.camera_info(cam)
+        return info
+
     def _camera_pose(self, cam: str, odom: np.ndarray | None) -> np.ndarray | None:
         if odom is None:
             return None
-        T_base = self.env.unwrapped.camera_info(cam)["T_base_optical"]
+        T_base = self._info(cam)["T_base_optical"]
         return _planar(float(odom[0]), float(odom[1]), float(odom[2])) @ T_base
 
     def _augment(self, obs: dict, info: dict, force: bool) -> tuple[dict, dict]:
@@ -201,7 +208,7 @@ class PerceptionObservation(gym.Wrapper):
         frames: list[tuple[str, FrameSegments]] = []
         odom = obs.get("odom")
         for cam in self.cameras:
-            K = self.env.unwrapped.camera_info(cam)["K"]
+            K = self._info(cam)["K"]
             frames.append((cam, process_frame(obs[f"rgb_{cam}"], obs[f"depth_{cam}"], K, self.segmenter,
                                               self.config, self._camera_pose(cam, odom))))
         cfg = self.config
@@ -286,7 +293,7 @@ class PerceptionObservation(gym.Wrapper):
             return out
         order = keep[np.argsort(-fr.sizes[keep], kind="stable")]
         h, w = shape
-        K = np.asarray(self.env.unwrapped.camera_info(cam)["K"], dtype=np.float64)
+        K = np.asarray(self._info(cam)["K"], dtype=np.float64)
         c = fr.centroids[order]
         z = np.maximum(c[:, 2], 1e-6)
         d = dist[order, 0] if dist.size else np.full(order.size, np.inf)
