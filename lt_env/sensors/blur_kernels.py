@@ -298,14 +298,14 @@ def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix, flow):
         for q in range(n):
             tj0[q], tj1[q], tested[q] = q * tw, min(q * tw + tw, w), False
         for level in range(BLUR_SPLITS + 1):  # test the new tiles; split those that fail in halves, up to a limit
-            k = 0
+            k = np.int64(0)  # a literal 0 would make numba compile _test_tiles for it as well
             for q in range(n):
                 if not tested[q]:
                     hj0[k], hj1[k] = tj0[q], tj1[q]
                     k += 1
             _test_tiles(depth, i0, i1, hj0, hj1, k, zlo, zhi, zero, cam, far, max_len, BLUR_FLOW_TOLERANCE,
                         pi, pj, pz, fu, fv, fok, h_a, h_b, h_shared)
-            k = 0
+            k = np.int64(0)
             for q in range(n):
                 if not tested[q]:
                     t_a[q], t_b[q], t_shared[q] = h_a[k], h_b[k], h_shared[k]
@@ -326,8 +326,9 @@ def motion_blur(rgb, depth, intr, R, t, far, max_len, prefix, flow):
             if n_next == n:
                 break
             n = n_next
-            tj0[:n], tj1[:n], tested[:n] = uj0[:n], uj1[:n], u_tested[:n]
-            t_a[:n], t_b[:n], t_shared[:n] = u_a[:n], u_b[:n], u_shared[:n]
+            for q in range(n):  # element by element: a slice copy compiles numba's shape-mismatch error path
+                tj0[q], tj1[q], tested[q] = uj0[q], uj1[q], u_tested[q]
+                t_a[q], t_b[q], t_shared[q] = u_a[q], u_b[q], u_shared[q]
         for q in range(n):
             j0, j1 = tj0[q], tj1[q]
             a, b = t_a[q], t_b[q]

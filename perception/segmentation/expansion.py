@@ -322,8 +322,9 @@ def _grown(tv, tt, used, need):
     c2 = max(need, 2 * tv.shape[0])
     a2 = np.empty(c2, np.uint32)
     b2 = np.empty(c2)
-    a2[:used] = tv[:used]
-    b2[:used] = tt[:used]
+    for r in range(used):  # element by element: a slice copy compiles numba's shape-mismatch error path
+        a2[r] = tv[r]
+        b2[r] = tt[r]
     return a2, b2
 
 
@@ -377,7 +378,8 @@ def _target_pairs(alive, s, tv, pv, pn, gr):
                     mark[o] = h
                     if n == out.shape[0]:
                         bigger = np.empty((2 * n, 2), np.int64)
-                        bigger[:n] = out
+                        for r in range(n):
+                            bigger[r, 0], bigger[r, 1] = out[r, 0], out[r, 1]
                         out = bigger
                     out[n, 0], out[n, 1] = min(h, o), max(h, o)
                     n += 1
@@ -409,14 +411,14 @@ def _expand(seeds, gr, depth, work):
     seg0 = np.zeros(nh, np.int64)
     segn = np.zeros(nh, np.int64)
     segc = np.zeros(nh, np.int64)
-    used = 0
+    used = np.int64(0)  # not a literal 0: numba would compile _moved, _turn and _push for it as well
     # pending targets (due at once) per helper, linked lists: voxels it lost, and those of its seeding
     phead = np.full(nh, -1, np.int64)
     plen = np.zeros(nh, np.int64)
-    pused = 0
+    pused = np.int64(0)
     s = _State(owner, dist, mask, stolen, zombie, size, sums, nbad, cent, last_change, drift, seg0, segn, phead,
                plen)
-    b = _batch(1024)
+    b = _batch(np.int64(1024))
     bt = np.empty(1024, np.uint32)  # a turn's new targets
     for h in range(nh):
         n = seeds[h]
