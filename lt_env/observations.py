@@ -176,10 +176,13 @@ class ScanObservation(ObservationType):
 
     def observe(self, sensors: dict[str, np.ndarray]) -> np.ndarray:
         depth = sensors[f"depth_{self.camera}"]
-        parts = [(self.scanner.scan(depth) / self.config.max_range).astype(np.float32)]
-        if self.memory is not None:
-            ring = self.memory.update(self.scanner.points(depth), sensors["odom"])
-            parts.append((ring / self.config.max_range).astype(np.float32))
+        if self.memory is None:
+            parts = [(self.scanner.scan(depth) / self.config.max_range).astype(np.float32)]
+        else:
+            ranges, points = self.scanner.scan_and_points(depth)
+            ring = self.memory.update(points, sensors["odom"])
+            parts = [(ranges / self.config.max_range).astype(np.float32),
+                     (ring / self.config.max_range).astype(np.float32)]
         return np.concatenate([*parts, self.state(sensors)])
 
 

@@ -62,6 +62,8 @@ def test_scan_points_are_where_the_ranges_were_measured():
         hit = r < sc.max_range
         assert hit.sum() > sc.beams // 2 and np.isnan(p[~hit]).all()
         np.testing.assert_allclose(np.hypot(p[hit, 0], p[hit, 1]), r[hit], rtol=1e-12)
+        both = sc.scan_and_points(depth)  # one pass: the same ranges and points bit for bit
+        assert np.array_equal(both[0], r) and np.array_equal(both[1], p, equal_nan=True)
     finally:
         env.close()
 

@@ -55,17 +55,22 @@ class RangeScanner:
     def points(self, depth: np.ndarray) -> np.ndarray:
         """Base-frame (x, y) of each beam's nearest obstacle point, (``beams``, 2) float64, NaN where the beam
         has none nearer than ``max_range``: where the ranges of :meth:`scan` were measured."""
+        return self.scan_and_points(depth)[1]
+
+    def scan_and_points(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`scan` and :meth:`points` of one depth image, its pixels read once."""
         r, p = self._column_ranges(np.asarray(depth))
         cols = np.arange(r.shape[1])
         row = r.argmin(axis=0)
         rc = r[row, cols]
+        ranges = np.minimum(np.minimum.reduceat(rc, self._starts), self.max_range)
         out = np.full((self.beams, 2), np.nan)
         ends = np.append(self._starts[1:], r.shape[1])
         for k, (a, b) in enumerate(zip(self._starts, ends, strict=True)):
             c = a + int(rc[a:b].argmin())
             if rc[c] < self.max_range:
                 out[k] = p[0, row[c], c], p[1, row[c], c]
-        return out
+        return ranges, out
 
     def _column_ranges(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Horizontal range (inf: no obstacle) of every read pixel, (rows, W), and its base-frame point."""
