@@ -29,12 +29,11 @@ import lt_env.sensors.egl_context as egl_context
 from lt_env.app.renderer_bench import measure_renderers
 from lt_env.config import EnvConfig, make_config
 from lt_env.longterm.sessions import SessionManager, check_session
-from lt_env.longterm.validate import validate_scenario
+from lt_env.longterm.validate import load_checked
 from lt_env.observations import make_observation, sensor_defaults
 from lt_env.reader import short_repr
 from lt_env.robot.base import OmniBase
 from lt_env.robot.odometry import WheelOdometry
-from lt_env.scenario import load_scenario
 from lt_env.sensors.chain import CameraChain
 from lt_env.sensors.culling import FrustumCuller
 from lt_env.sensors.mask_raster import MaskRasterizer
@@ -44,7 +43,6 @@ from lt_env.sensors.views import render_view
 from lt_env.tasks.registry import make_task
 from lt_env.world.builder import MAX_EDGE, World
 from lt_env.world.materials import LOW_IR_RETURN
-from lt_env.world.spec import world_spec
 
 __all__ = ["LTWarehouseEnv", "ODOM_KEYS"]
 
@@ -89,9 +87,7 @@ class LTWarehouseEnv(gym.Env):
         self.config = cfg = make_config(config, **(kwargs if config is not None else sensor_defaults(kwargs)))
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": cfg.control_hz}
-        self.scenario = load_scenario(cfg.scenario)
-        spec = world_spec(self.scenario)
-        schedule = validate_scenario(self.scenario, spec)
+        self.scenario, spec, schedule = load_checked(cfg.scenario)
         self._client: int | None = None
         self._client = self._connect(render_mode)
         c = self._client

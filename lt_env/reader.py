@@ -23,8 +23,8 @@ from typing import Any
 from lt_env.safe_yaml import MAX_DEPTH, YamlProblem, join_key, parse_yaml
 
 __all__ = [
-    "YAML_MAX_BYTES", "YAML_MAX_BYTES_VAR", "DeclarationError", "Reader", "load_yaml", "load_yaml_source",
-    "short_repr",
+    "YAML_MAX_BYTES", "YAML_MAX_BYTES_VAR", "DeclarationError", "Reader", "find_yaml_source", "load_yaml",
+    "load_yaml_source", "short_repr",
 ]
 
 _REPR_LIMIT = 80  # characters of a value shown in an error message
@@ -293,19 +293,25 @@ def load_yaml(path: str | os.PathLike, error: type[DeclarationError], *, max_byt
         raise error(name, p.key, p.where, p.problem) from None
 
 
+def find_yaml_source(spec: str | os.PathLike, search: Sequence[Path]) -> Path | None:
+    """The file :func:`load_yaml_source` reads for ``spec``: the path itself if absolute, else the first of
+    ``search``/``spec`` (with or without ``.yaml``) that exists, then ``spec`` from the working folder."""
+    p = Path(spec)
+    names = (p, p.with_suffix(p.suffix + ".yaml"))
+    tries = [p] if p.is_absolute() else [d / n for d in search for n in names]
+    tries.append(p)
+    return next((t for t in tries if t.is_file()), None)
+
+
 def load_yaml_source(spec: str | os.PathLike, search: Sequence[Path], error: type[DeclarationError], *,
                      referrer: Reader | None = None, max_bytes: int | None = None) -> tuple[Any, str]:
     """Read a YAML file given as a path or as a name looked up (with or without ``.yaml``) in ``search``.
 
     A file that is not found is an error of ``referrer`` (the declaration that names it, at its key) when given.
     """
-    p = Path(spec)
-    names = (p, p.with_suffix(p.suffix + ".yaml"))
-    tries = [p] if p.is_absolute() else [d / n for d in search for n in names]
-    tries.append(p)
-    for t in tries:
-        if t.is_file():
-            return load_yaml(t, error, max_bytes=max_bytes), str(t)
+    found = find_yaml_source(spec, search)
+    if found is not None:
+        return load_yaml(found, error, max_bytes=max_bytes), str(found)
     problem = f"file not found (looked in {[str(d) for d in search]})"
     if referrer is not None:
         referrer.fail("", str(spec), problem)

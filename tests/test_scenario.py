@@ -275,3 +275,34 @@ def test_long_term_sections_need_a_forklift_and_one_at_most(tmp_path: Path) -> N
     d["actors"] = [fl]
     path = _write(tmp_path, d, "b.yaml")
     _assert_names(_error(path), path, "actors", "forklift")
+
+
+def test_checked_scenarios_are_kept_while_their_files_stay_the_same(tmp_path: Path) -> None:
+    """load_checked (what gym.make uses) returns the kept result for unchanged files, and loads again when the
+    scenario file, the schedule file it names, or which file that name finds changes; errors are never kept."""
+    from lt_env.longterm.validate import load_checked
+
+    data = _small_dict()
+    data["schedule"] = "thesis_fig_4_10"
+    path = _write(tmp_path, data, "mine.yaml")
+    first = load_checked(path)
+    assert load_checked(path) is first
+    assert first[0].name == data["name"] and len(first[2].entries) > 0
+
+    data["name"] = "renamed"
+    _write(tmp_path, data, "mine.yaml")
+    renamed = load_checked(path)
+    assert renamed is not first and renamed[0].name == "renamed"
+
+    shipped = asset_path("scenarios/schedules/thesis_fig_4_10.yaml").read_text()
+    (tmp_path / "thesis_fig_4_10.yaml").write_text(shipped)  # the scenario's folder is searched first
+    shadowed = load_checked(path)
+    assert shadowed is not renamed and shadowed[2].source == str(tmp_path / "thesis_fig_4_10.yaml")
+    assert shadowed[2].entries == renamed[2].entries
+    (tmp_path / "thesis_fig_4_10.yaml").write_text(shipped + "\n# edited\n")
+    assert load_checked(path) is not shadowed
+
+    bad = _write(tmp_path, "building: [1, 2", "broken.yaml")
+    for _ in range(2):
+        with pytest.raises(ScenarioError):
+            load_checked(bad)

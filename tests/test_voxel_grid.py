@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from perception.kernels import cos_sin_third, eigen33, eigen33_cubic, morton
+from perception.kernels import cos_sin_third, eigen33_cubic, morton, smallest_eigenpair
 from perception.segmentation import voxel_grid
 from perception.segmentation.voxel_grid import voxelize
 from perception.segmentation.voxel_normals import compute_voxel_normals
@@ -184,9 +184,11 @@ def test_cube_root_angles_match_the_trigonometry() -> None:
     assert np.isnan(special[2:]).all()
 
 
-@nb.njit(cache=False)
 def _eigen33_of(m: np.ndarray) -> tuple[float, float, float, float]:
-    return eigen33(m[0, 0], m[0, 1], m[0, 2], m[1, 1], m[1, 2], m[2, 2])
+    """``eigen33`` of ``m`` through the package's cached array form."""
+    vec = np.empty(3)
+    lam = smallest_eigenpair(np.ascontiguousarray(m, dtype=np.float64), vec)
+    return lam, vec[0], vec[1], vec[2]
 
 
 @nb.njit(cache=False)

@@ -458,3 +458,32 @@ def test_unsubdivided_meshes_render_the_same_scene_with_fewer_triangles() -> Non
 def test_max_edge_must_be_positive(client, bad) -> None:
     with pytest.raises(ValueError, match="max_edge"):
         World(client, load_scenario("small"), max_edge=bad)
+
+
+def test_worlds_of_a_process_share_their_meshes_and_remake_deleted_files(tmp_path, monkeypatch) -> None:
+    """A second world of the same scenario reuses the first one's mesh files and triangles (read-only, so no
+    world can change another's); a mesh folder emptied in between is written again."""
+    monkeypatch.setenv("LT_ENV_MESH_CACHE", str(tmp_path / "meshes"))
+    scenario = load_scenario("small")
+    worlds, clients = [], []
+    for k in range(2):
+        clients.append(p.connect(p.DIRECT))
+        worlds.append(World(clients[-1], scenario))
+        worlds[-1].build()
+        if k == 0:
+            files = sorted((tmp_path / "meshes").glob("*.obj"))
+            assert files
+            for f in files:
+                f.unlink()
+    try:
+        a, b = worlds
+        assert sorted((tmp_path / "meshes").glob("*.obj")) == files  # written again, same content names
+        for oid in range(len(a.objects())):
+            ta, tb = a.local_triangles(oid), b.local_triangles(oid)
+            assert np.array_equal(ta, tb) and not ta.flags.writeable and not tb.flags.writeable
+        with pytest.raises(ValueError):
+            a.local_triangles(0)[0, 0, 0] = 1.0
+        assert _table(a) == _table(b)
+    finally:
+        for c in clients:
+            p.disconnect(physicsClientId=c)

@@ -19,11 +19,11 @@ from pathlib import Path
 from typing import Any
 
 from lt_env.paths import asset_path
-from lt_env.reader import DeclarationError, Reader, load_yaml_source
+from lt_env.reader import DeclarationError, Reader, find_yaml_source, load_yaml_source
 
 __all__ = [
     "ACTIONS", "PATTERNS", "Change", "Destination", "Entry", "ObjectRecord", "ObjectState", "Schedule",
-    "ScheduleError", "Selector", "SlotRecord", "Trigger", "load_schedule", "parse_schedule",
+    "ScheduleError", "Selector", "SlotRecord", "Trigger", "load_schedule", "parse_schedule", "schedule_file",
 ]
 
 Pose = tuple[float, float, float, float, float, float, float]
@@ -413,7 +413,15 @@ def load_schedule(
     if spec is None or isinstance(spec, Mapping):
         return parse_schedule(spec, records, slots, source=source or "<scenario schedule>", vocabulary=vocabulary,
                               reader=reader)
-    search = [Path(base_dir)] if base_dir is not None else []
-    search.append(asset_path("scenarios/schedules"))
-    data, path = load_yaml_source(spec, search, ScheduleError, referrer=reader, max_bytes=max_bytes)
+    data, path = load_yaml_source(spec, _search(base_dir), ScheduleError, referrer=reader, max_bytes=max_bytes)
     return parse_schedule(data, records, slots, source=path, vocabulary=vocabulary)
+
+
+def _search(base_dir: str | os.PathLike | None) -> list[Path]:
+    """Where a schedule named in a scenario is looked up: the scenario's folder, then the shipped schedules."""
+    return [*([Path(base_dir)] if base_dir is not None else []), asset_path("scenarios/schedules")]
+
+
+def schedule_file(spec: str | os.PathLike, base_dir: str | os.PathLike | None = None) -> Path | None:
+    """The file :func:`load_schedule` reads for the schedule named ``spec``; None when there is none."""
+    return find_yaml_source(spec, _search(base_dir))

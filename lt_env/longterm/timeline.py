@@ -168,7 +168,7 @@ class _Planner:
 
     def run(self, e: Entry, rng: np.random.Generator) -> None:
         recs, st = self.tl.records, self.state
-        cands = sorted(i for i, r in recs.items() if e.target.matches(r))
+        cands = self.tl.targets(e)
         if e.action == "pattern":
             self.pattern(e, cands, rng)
             return
@@ -249,6 +249,14 @@ class Timeline:
         self._checkpoints: dict[int, dict[int, ObjectState]] = {0: first}
         self._head = {i: s.copy() for i, s in first.items()}  # state before session len(self._changes)
         self._changes: list[list[Change]] = []
+        self._targets: dict[int, list[int]] = {}  # entry index -> the ids its target selects, ascending
+
+    def targets(self, e: Entry) -> list[int]:
+        """The ids of the objects entry ``e`` of the schedule selects, ascending (the records never change)."""
+        got = self._targets.get(e.index)
+        if got is None:
+            got = self._targets[e.index] = sorted(i for i, r in self.records.items() if e.target.matches(r))
+        return got
 
     def _walk(self, session: int) -> None:
         if isinstance(session, bool) or not isinstance(session, (int, np.integer)) or session < 0:

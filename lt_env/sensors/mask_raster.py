@@ -264,20 +264,22 @@ class MaskRasterizer:
     def __init__(self, world, width: int, height: int, triangles=None) -> None:
         n = len(world.objects())
         pick = world.local_triangles if triangles is None else triangles
-        tris, starts, spheres = [], [0], np.zeros((n, 4))
-        for oid in range(n):
-            t = np.asarray(pick(oid), dtype=np.float64).reshape(-1, 3, 3)
-            tris.append(t)
-            starts.append(starts[-1] + len(t))
-            if len(t):
-                v = t.reshape(-1, 3)
-                lo, hi = v.min(axis=0), v.max(axis=0)
-                centre = 0.5 * (lo + hi)
-                spheres[oid, :3] = centre
-                spheres[oid, 3] = np.linalg.norm(v - centre, axis=1).max() + 1e-3
+        tris = [np.asarray(pick(oid), dtype=np.float64).reshape(-1, 3, 3) for oid in range(n)]
+        counts = np.array([len(t) for t in tris], dtype=np.int64)
+        starts = np.concatenate([[0], np.cumsum(counts)])
         self.world = world
         self.width, self.height = int(width), int(height)
         self._tris = np.ascontiguousarray(np.concatenate(tris) if tris else np.zeros((0, 3, 3)))
+        spheres = np.zeros((n, 4))  # each object's bounding sphere: its vertices' box centre, farthest vertex
+        has = counts > 0
+        if has.any():
+            v = self._tris.reshape(-1, 3)
+            first = 3 * starts[:-1][has]  # each object's first vertex row
+            lo, hi = np.minimum.reduceat(v, first), np.maximum.reduceat(v, first)
+            centre = 0.5 * (lo + hi)
+            spheres[has, :3] = centre
+            dist = np.linalg.norm(v - np.repeat(centre, 3 * counts[has], axis=0), axis=1)
+            spheres[has, 3] = np.maximum.reduceat(dist, first) + 1e-3
         nrm = np.cross(self._tris[:, 1] - self._tris[:, 0], self._tris[:, 2] - self._tris[:, 0])
         self._planes = np.ascontiguousarray(np.column_stack([nrm, np.einsum("ij,ij->i", nrm, self._tris[:, 0])]))
         self._starts = np.asarray(starts, dtype=np.int64)

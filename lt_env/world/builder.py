@@ -13,7 +13,7 @@ made again on demand.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pybullet as p
@@ -47,6 +47,20 @@ WORLD_COLLISION_GROUP = 2
 WORLD_COLLISION_MASK = -1 ^ WORLD_COLLISION_GROUP
 MAX_EDGE = 2.0  # m, longest mesh cell edge: TinyRenderer pays per triangle and per bounding-box pixel, EGL per
 # vertex (its worlds are not subdivided: math.inf); the choice is measured in BENCHMARKS.md (Environment).
+
+
+class _MeshFile(NamedTuple):
+    """One visual mesh on disk: its OBJ file, texture name, triangles (T, 3, 3) as the renderers load them, and
+    each part's cumulative triangle count."""
+
+    obj: Path
+    texture: str
+    triangles: np.ndarray
+    part_ends: np.ndarray
+
+
+_MESH_FILES: dict[tuple, _MeshFile] = {}  # (parts, mesh settings, texture folder) -> its file: pure, per process
+_MESH_FILES_MAX = 4096
 
 
 class World:
@@ -139,23 +153,38 @@ class World:
                 raise ValueError(f"unknown part kind {q.kind!r}")
         return meshes.merge(out), "palette.png", [m.n_triangles for m in out]
 
+    def _mesh_file(self, parts: tuple[Part, ...]) -> _MeshFile:
+        """The OBJ file of ``parts`` and its triangles, made once per process for each distinct geometry."""
+        b = self.scenario.building
+        key = (parts, self.max_edge, b.wall_thickness, b.floor_tile, str(self._tex_dir))
+        made = _MESH_FILES.get(key)
+        if made is None or not made.obj.is_file():  # a cache folder emptied meanwhile is filled again
+            mesh, tex, counts = self._mesh(parts)
+            # The OBJ file keeps 6 decimals and the renderers load float32 vertices.
+            verts = np.round(mesh.vertices, 6).astype(np.float32).astype(np.float64)
+            tris = verts[np.asarray(mesh.indices).reshape(-1, 3)]
+            ends = np.cumsum(counts)  # part k's triangles end here
+            tris.flags.writeable = ends.flags.writeable = False  # shared by every world of this process
+            made = _MeshFile(obj_file(mesh, self._tex_dir / tex), tex, tris, ends)
+            if len(_MESH_FILES) >= _MESH_FILES_MAX:
+                _MESH_FILES.clear()
+            _MESH_FILES[key] = made
+        return made
+
     def _visual(self, parts: tuple[Part, ...]) -> tuple[int, str]:
         """Visual shape id (cached per distinct parts) and its texture name."""
         key = ("v", parts)
         if key not in self._shape_cache:
-            mesh, tex, counts = self._mesh(parts)
-            obj = obj_file(mesh, self._tex_dir / tex)
+            made = self._mesh_file(parts)
             vid = p.createVisualShape(
-                p.GEOM_MESH, fileName=str(obj), meshScale=[1.0, 1.0, 1.0], physicsClientId=self.client
+                p.GEOM_MESH, fileName=str(made.obj), meshScale=[1.0, 1.0, 1.0], physicsClientId=self.client
             )
             if vid < 0:
                 raise RuntimeError(f"PyBullet could not create a visual shape for {parts[0].kind!r}")
-            self._shape_cache[key] = (vid, tex)
-            self.n_triangles[vid] = mesh.n_triangles
-            # The OBJ file keeps 6 decimals and the renderers load float32 vertices.
-            verts = np.round(mesh.vertices, 6).astype(np.float32).astype(np.float64)
-            self._triangles[parts] = verts[np.asarray(mesh.indices).reshape(-1, 3)]
-            self._part_ends[parts] = np.cumsum(counts)  # part k's triangles end here
+            self._shape_cache[key] = (vid, made.texture)
+            self.n_triangles[vid] = len(made.triangles)
+            self._triangles[parts] = made.triangles
+            self._part_ends[parts] = made.part_ends
         return self._shape_cache[key]
 
     def _collision(self, parts: tuple[Part, ...]) -> int:
