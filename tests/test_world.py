@@ -462,9 +462,13 @@ def test_max_edge_must_be_positive(client, bad) -> None:
 
 def test_worlds_of_a_process_share_their_meshes_and_remake_deleted_files(tmp_path, monkeypatch) -> None:
     """A second world of the same scenario reuses the first one's mesh files and triangles (read-only, so no
-    world can change another's); a mesh folder emptied in between is written again."""
-    monkeypatch.setenv("LT_ENV_MESH_CACHE", str(tmp_path / "meshes"))
+    world can change another's); a mesh folder emptied in between is written again, and so is another folder."""
     scenario = load_scenario("small")
+    monkeypatch.setenv("LT_ENV_MESH_CACHE", str(tmp_path / "before"))
+    c = p.connect(p.DIRECT)
+    World(c, scenario).build()
+    p.disconnect(physicsClientId=c)
+    monkeypatch.setenv("LT_ENV_MESH_CACHE", str(tmp_path / "meshes"))
     worlds, clients = [], []
     for k in range(2):
         clients.append(p.connect(p.DIRECT))

@@ -23,7 +23,7 @@ from lt_env.scenario import Scenario
 from lt_env.world.geometry import line_outline, pose7
 from lt_env.world.ids import ObjectIdTable
 from lt_env.world.layout import Layout, box_pose_in_slot, nominal_layout, park_pose, sample_layout
-from lt_env.world.mesh_files import obj_file
+from lt_env.world.mesh_files import mesh_cache_dir, obj_file
 from lt_env.world.models import CARDBOARD_TEXTURES, PALETTE, Part
 from lt_env.world.spec import (
     ObjectSpec,
@@ -59,7 +59,7 @@ class _MeshFile(NamedTuple):
     part_ends: np.ndarray
 
 
-_MESH_FILES: dict[tuple, _MeshFile] = {}  # (parts, mesh settings, texture folder) -> its file: pure, per process
+_MESH_FILES: dict[tuple, _MeshFile] = {}  # (parts, mesh settings, folders) -> its file: pure, per process
 _MESH_FILES_MAX = 4096
 
 
@@ -156,7 +156,7 @@ class World:
     def _mesh_file(self, parts: tuple[Part, ...]) -> _MeshFile:
         """The OBJ file of ``parts`` and its triangles, made once per process for each distinct geometry."""
         b = self.scenario.building
-        key = (parts, self.max_edge, b.wall_thickness, b.floor_tile, str(self._tex_dir))
+        key = (parts, self.max_edge, b.wall_thickness, b.floor_tile, str(self._tex_dir), str(mesh_cache_dir()))
         made = _MESH_FILES.get(key)
         if made is None or not made.obj.is_file():  # a cache folder emptied meanwhile is filled again
             mesh, tex, counts = self._mesh(parts)
