@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 import lt_env  # noqa: F401
-from lt_env.longterm.validate import validate_scenario
+from lt_env.longterm.validate import load_checked, validate_scenario
 from lt_env.paths import asset_path
 from lt_env.scenario import Scenario, ScenarioError, load_scenario, scenario_path
 from lt_env.scenario.spec import RackRow
@@ -280,8 +280,6 @@ def test_long_term_sections_need_a_forklift_and_one_at_most(tmp_path: Path) -> N
 def test_checked_scenarios_are_kept_while_their_files_stay_the_same(tmp_path: Path) -> None:
     """load_checked (what gym.make uses) returns the kept result for unchanged files, and loads again when the
     scenario file, the schedule file it names, or which file that name finds changes; errors are never kept."""
-    from lt_env.longterm.validate import load_checked
-
     data = _small_dict()
     data["schedule"] = "thesis_fig_4_10"
     path = _write(tmp_path, data, "mine.yaml")

@@ -38,8 +38,10 @@ def load_checked(name_or_path: str | os.PathLike) -> tuple[Scenario, WorldSpec, 
     path = scenario_path(name_or_path)
     key = (str(path), _read(path), os.environ.get(YAML_MAX_BYTES_VAR))
     kept = _CHECKED.get(key) if key[1] is not None else None
-    if kept is not None and _schedule_state(kept[1][0]) == kept[0]:
-        return kept[1]
+    if kept is not None:
+        schedule_state, checked = kept
+        if _schedule_state(checked[0]) == schedule_state:
+            return checked
     scenario = load_scenario(name_or_path)
     spec = world_spec(scenario)
     checked = (scenario, spec, validate_scenario(scenario, spec))
