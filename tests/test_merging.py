@@ -147,6 +147,25 @@ def test_convexity_halves_geometric_distance_for_convex_pairs() -> None:
         assert w_cvx == pytest.approx(w_plain * (0.5 if convex else 1.0))
 
 
+def test_convexity_tolerance_counts_nearly_parallel_normals_as_convex() -> None:
+    """A valley's geometric distance is halved once the angle of its normals lies within the tolerance (as LCCP's
+    concavity tolerance), not before; tolerance 0 is the strict test; a roof is halved either way."""
+    kw = dict(threshold=10, adapt_lambda=False, lambda_=0.0, convexity_criterion=True)
+    valley = _two_patches(False)
+    n = valley[4]
+    angle = float(np.degrees(np.arccos(np.clip(n[0] @ n[1], -1.0, 1.0))))  # 28.1 deg
+    strict = RegionMerger(**kw).merge(*valley).merge_weights[0]
+    assert RegionMerger(**kw, convexity_tolerance=angle - 1).merge(*valley).merge_weights[0] == strict
+    wide = RegionMerger(**kw, convexity_tolerance=angle + 1).merge(*valley).merge_weights[0]
+    assert wide == pytest.approx(0.5 * strict)
+    roof = _two_patches(True)
+    assert (RegionMerger(**kw, convexity_tolerance=angle + 1).merge(*roof).merge_weights[0]
+            == RegionMerger(**kw).merge(*roof).merge_weights[0])
+    plain = dict(kw, convexity_criterion=False)  # the tolerance only widens the convexity criterion
+    assert (RegionMerger(**plain, convexity_tolerance=angle + 1).merge(*valley).merge_weights[0]
+            == RegionMerger(**plain).merge(*valley).merge_weights[0])
+
+
 def test_nan_normals_never_merge() -> None:
     labels, xyz, rgb, cen, nrm, adj = _two_patches(True)
     nrm[0] = np.nan
@@ -188,7 +207,9 @@ def test_empty_graph() -> None:
 
 @pytest.mark.parametrize("kw,name", [(dict(threshold=-1), "threshold"), (dict(lambda_=2.0), "lambda_"),
                                      (dict(adapt_lambda=True, equalization=True), "adapt_lambda"),
-                                     (dict(supervoxel_normals="sum"), "supervoxel_normals")])
+                                     (dict(supervoxel_normals="sum"), "supervoxel_normals"),
+                                     (dict(convexity_tolerance=90.0), "convexity_tolerance"),
+                                     (dict(convexity_tolerance=-1.0), "convexity_tolerance")])
 def test_merger_validation(kw, name) -> None:
     with pytest.raises(ValueError, match=name):
         RegionMerger(**kw)

@@ -16,7 +16,8 @@ and a held-out set by scene before any choice (``SCENES``):
 
 Each method chooses its parameters once, by the mean WOv over all tuning frames at every noise level, and that
 choice is reported per noise level on the held-out frames: ours over ``OUR_GRID`` (the quality protocol's merging
-grid) x ``supervoxel_normals`` ("vccs" / "pca"), LCCP over ``PCL_GRID`` (``scripts/pcl/lccp_grid.cpp``), both on
+grid) x ``supervoxel_normals`` ("vccs" / "pca") x ``TOLERANCES`` (the convexity tolerance, where the grid point
+tests convexity), LCCP over ``PCL_GRID`` (``scripts/pcl/lccp_grid.cpp``), both on
 the same VCCS (seed ``SEED``, the thesis's other values); the baselines at their presets (chosen by the quality
 protocol on other frames); our named presets as they stand. Per-frame scores are cached in ``--out``/cache, one
 file a side (a rerun resumes; ``--sides`` splits the work between processes); ``noise_summary.json`` and
@@ -64,6 +65,7 @@ MAX_DEPTH = 4.0
 AXIAL_SIGMA = 0.00475  # m at 1 m: sigma_z = scale * 0.00475 z^2 (the D435 axial model: 0.1 px / (337 px x 5 cm))
 COLOUR_SIGMA = 4.0  # uint8 levels, analytic frames with noise
 NORMALS = ("vccs", "pca")
+TOLERANCES = (0.0, 10.0, 20.0, 30.0)  # deg, the convexity tolerance of grid points with the convexity criterion
 # (kind, set, parameters): env (x, y, yaw deg) poses; analytic (rng seed, camera distance to the rack, m)
 SCENES = (
     ("env", "tuning", (-8.0, -3.2, 90.0)), ("env", "tuning", (-10.0, -0.8, -90.0)),
@@ -156,8 +158,8 @@ def scene_frames(cache: Path) -> dict[str, dict]:
     return frames
 
 
-def ours_key(p: dict, normals: str) -> str:
-    return f"{our_key(p)} normals={normals}"
+def ours_key(p: dict, normals: str, tolerance: float = 0.0) -> str:
+    return f"{our_key(p)}{f' tol={tolerance:g}' if tolerance else ''} normals={normals}"
 
 
 def supervoxel_contingency(gt: np.ndarray, sv_labels: np.ndarray) -> tuple:
@@ -191,15 +193,18 @@ def merged_wov(table: tuple, region_of: np.ndarray) -> float:
 
 
 def our_scores(frame: dict) -> dict[str, float]:
-    """WOv of every merging grid point x supervoxel normals on one VCCS run at ``SEED``."""
+    """WOv of every merging grid point x supervoxel normals (x ``TOLERANCES`` where the point tests convexity) on
+    one VCCS run at ``SEED``."""
     base = {**segmenter_preset("thesis"), "seed_resolution": SEED}
     sv = SupervoxelSegmenter(**base).supervoxels(frame["points"], frame["colors"])
     table = supervoxel_contingency(frame["gt"], sv.point_labels)
     out = {}
     for p, nrm in itertools.product(OUR_GRID, NORMALS):
-        seg = SupervoxelSegmenter(**{**base, **segmenter_params(SEED, p)}, supervoxel_normals=nrm)
-        _, merge = seg.merge_supervoxels(sv)
-        out[ours_key(p, nrm)] = merged_wov(table, merge.region_of)
+        for tol in TOLERANCES if p["convexity_criterion"] else (0.0,):
+            seg = SupervoxelSegmenter(**{**base, **segmenter_params(SEED, p)}, supervoxel_normals=nrm,
+                                      convexity_tolerance=tol)
+            _, merge = seg.merge_supervoxels(sv)
+            out[ours_key(p, nrm, tol)] = merged_wov(table, merge.region_of)
     return out
 
 
@@ -301,7 +306,7 @@ def main(argv: list[str] | None = None) -> dict:
                     write_json(path, entry)
             if entry:
                 tables[side][name] = entry["scores"]
-    done = [f for f in frames if all(f in t for t in tables.values())]  # scored by every side
+    done = [f for f in frames if all(f in t for t in tables.values() if t)]  # by every side that scored any
     if len(done) < len(frames):
         print(f"{len(done)} of {len(frames)} frames scored by every side: the figures below are of those")
     frames = {f: frames[f] for f in done}
@@ -316,6 +321,10 @@ def main(argv: list[str] | None = None) -> dict:
             kn = choose(sub, frames)
             if kn != k:
                 rows[f"ours, best with {nrm} normals: {kn}"] = {"table": "ours", "key": kn}
+        strict = {f: {kk: v for kk, v in t.items() if " tol=" not in kk} for f, t in complete["ours"].items()}
+        ks = choose(strict, frames)  # what the convexity tolerance gives
+        if ks != k:
+            rows[f"ours, best with the strict convexity test: {ks}"] = {"table": "ours", "key": ks}
     if "pcl" in complete:
         k = choose(complete["pcl"], frames)
         rows[f"LCCP chosen: {k}"] = {"table": "pcl", "key": k}

@@ -6,7 +6,9 @@ Facts followed from the authors' code (fverdoja/Fast-3D-Pointcloud-Segmentation)
   RGB euclidean distance / 441.672943 (``rgb_color_space``);
 - geometric distance: with C the unit vector between the centroids, (|n1 x n2| + |n1.C| + |n2.C|) / 3,
   halved when n1.C >= n2.C (a convex pair) if ``convexity_criterion``; pairs are taken (smaller id,
-  larger id);
+  larger id). Beyond the authors' code, ``convexity_tolerance`` (degrees, default 0: their test) also counts
+  a pair as convex when its normals are within that angle of each other, as PCL's LCCP does: under depth
+  noise the sign of n1.C - n2.C on a plane is a coin toss;
 - combination: lambda * d_c + (1 - lambda) * d_g with a manual lambda, or the adaptive
   lambda = mean(d_g) / (mean(d_c) + mean(d_g)) over the initial edges, or equalisation: each distance
   mapped through the 500-bin cumulative histogram of its initial values, halved, and summed;
@@ -60,8 +62,8 @@ class MergeResult:
 
 
 @nb.njit(cache=True)
-def _pair_delta(a, b, rgb, lab, cen, nrm, rgb_space, convex):
-    """Colour and geometric distance of regions a < b."""
+def _pair_delta(a, b, rgb, lab, cen, nrm, rgb_space, convex, flat_cos):
+    """Colour and geometric distance of regions a < b; a pair with n1.n2 >= ``flat_cos`` counts as convex."""
     if rgb_space:
         dc = np.sqrt(np.sum((rgb[a] - rgb[b]) ** 2)) / RGB_RANGE
     else:
@@ -75,19 +77,19 @@ def _pair_delta(a, b, rgb, lab, cen, nrm, rgb_space, convex):
     cy = n1[2] * n2[0] - n1[0] * n2[2]
     cz = n1[0] * n2[1] - n1[1] * n2[0]
     d = (np.sqrt(cx * cx + cy * cy + cz * cz) + abs(cos1) + abs(cos2)) / 3.0
-    if convex and cos1 >= cos2:
+    if convex and (cos1 >= cos2 or np.sum(n1 * n2) >= flat_cos):
         d *= 0.5
     return dc, d
 
 
 @nb.njit(cache=True)
-def _pair_deltas(i, j, rgb, lab, cen, nrm, rgb_space, convex):
+def _pair_deltas(i, j, rgb, lab, cen, nrm, rgb_space, convex, flat_cos):
     """Colour and geometric distances of region pairs (i[k], j[k]), i[k] < j[k]."""
     n = i.shape[0]
     dc = np.empty(n)
     dg = np.empty(n)
     for k in range(n):
-        dc[k], dg[k] = _pair_delta(i[k], j[k], rgb, lab, cen, nrm, rgb_space, convex)
+        dc[k], dg[k] = _pair_delta(i[k], j[k], rgb, lab, cen, nrm, rgb_space, convex, flat_cos)
     return dc, dg
 
 
@@ -138,7 +140,7 @@ def _root(parent, r):
 
 
 @nb.njit(cache=True)
-def _merge_loop(k, adj, w, threshold, lam, equalization, cdf_c, cdf_g, rgb_space, convex, viewpoint,
+def _merge_loop(k, adj, w, threshold, lam, equalization, cdf_c, cdf_g, rgb_space, convex, flat_cos, viewpoint,
                 cnt, s1, s2, srgb, rgb, lab, cen, nrm):
     """Merge the cheapest edge while its weight is below the threshold (heap with lazy invalidation by
     region versions); the merged region keeps the smaller id and gets its edges recomputed. Neighbour
@@ -219,7 +221,7 @@ def _merge_loop(k, adj, w, threshold, lam, equalization, cdf_c, cdf_g, rgb_space
             pool[used] = x
             used += 1
             lo, hi = (a, x) if a < x else (x, a)
-            dc, dg = _pair_delta(lo, hi, rgb, lab, cen, nrm, rgb_space, convex)
+            dc, dg = _pair_delta(lo, hi, rgb, lab, cen, nrm, rgb_space, convex, flat_cos)
             heapq.heappush(heap, (_weight(dc, dg, lam, equalization, cdf_c, cdf_g), lo, hi, version[lo],
                                   version[hi]))
     for r in range(k):
@@ -270,14 +272,15 @@ class RegionMerger:
     """Greedy merging of adjacent supervoxels; parameters as in Table 4.3 of the thesis.
 
     ``supervoxel_normals``: "vccs" (the given supervoxel normals, as the authors' code) or "pca" (each
-    supervoxel's PCA normal of its voxels, the given normal where that is undefined).
+    supervoxel's PCA normal of its voxels, the given normal where that is undefined). ``convexity_tolerance``
+    (degrees in [0, 90)): with ``convexity_criterion``, pairs whose normals are this close also count as convex.
     """
 
     def __init__(self, threshold: float = 0.2, rgb_color_space: bool = False,
                  convexity_criterion: bool = False, adapt_lambda: bool = True,
                  equalization: bool = False, lambda_: float = 0.5,
                  viewpoint: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                 supervoxel_normals: str = "vccs") -> None:
+                 supervoxel_normals: str = "vccs", convexity_tolerance: float = 0.0) -> None:
         if not isinstance(supervoxel_normals, str) or supervoxel_normals not in SUPERVOXEL_NORMALS:
             raise ValueError(f"supervoxel_normals must be one of {SUPERVOXEL_NORMALS}, got "
                              f"{supervoxel_normals!r}")
@@ -287,6 +290,11 @@ class RegionMerger:
             raise ValueError("adapt_lambda and equalization are exclusive; got both True")
         if not 0.0 <= lambda_ <= 1.0:
             raise ValueError(f"lambda_ must lie in [0, 1], got {lambda_!r}")
+        if isinstance(convexity_tolerance, bool) or not 0.0 <= convexity_tolerance < 90.0:
+            raise ValueError(f"convexity_tolerance must be degrees in [0, 90), got {convexity_tolerance!r}")
+        self.convexity_tolerance = float(convexity_tolerance)
+        # n1.n2 at or above it: normals within the tolerance (2.0: never, the authors' strict test)
+        self._flat_cos = float(np.cos(np.radians(self.convexity_tolerance))) if self.convexity_tolerance else 2.0
         self.threshold = float(threshold)
         self.rgb_color_space = bool(rgb_color_space)
         self.convexity_criterion = bool(convexity_criterion)
@@ -299,7 +307,7 @@ class RegionMerger:
     # ----------------------------------------------------------------------------------------------
     def _deltas(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return _pair_deltas(np.minimum(a, b), np.maximum(a, b), self._rgb, self._lab, self._cen, self._nrm,
-                            self.rgb_color_space, self.convexity_criterion)
+                            self.rgb_color_space, self.convexity_criterion, self._flat_cos)
 
     @staticmethod
     def _cdf(d: np.ndarray) -> np.ndarray:
@@ -354,8 +362,8 @@ class RegionMerger:
         w = _weights(dc, dg, self._lambda, self.equalization, self._cdf_c, self._cdf_g)
         parent, weights = _merge_loop(
             k, adjacency, w, self.threshold, self._lambda, self.equalization, self._cdf_c, self._cdf_g,
-            self.rgb_color_space, self.convexity_criterion, self.viewpoint, cnt, s1, s2, srgb, self._rgb,
-            self._lab, self._cen, self._nrm)
+            self.rgb_color_space, self.convexity_criterion, self._flat_cos, self.viewpoint, cnt, s1, s2, srgb,
+            self._rgb, self._lab, self._cen, self._nrm)
         roots, region_of = np.unique(parent, return_inverse=True)
         return MergeResult(region_of=region_of.astype(np.int64), n_regions=int(roots.shape[0]),
                            n_merges=len(weights), lambda_used=lambda_used, merge_weights=weights,

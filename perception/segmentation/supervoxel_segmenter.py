@@ -68,6 +68,9 @@ class SupervoxelSegmenter:
     ``lambda_`` is the manual lambda, used when both ``adapt_lambda`` and ``equalization`` are False.
     ``supervoxel_normals``: "vccs" (the supervoxels' VCCS normals, as the Verdoja et al. code) or "pca"
     (each supervoxel's PCA normal of its voxels, as merged regions get; unbiased under depth noise).
+    ``convexity_tolerance`` (degrees, 0: the thesis's test): with ``convexity_criterion``, adjacent supervoxels
+    whose normals lie within it count as convex, as in PCL's LCCP (noise makes the strict test a coin toss on a
+    plane).
     A point gets -1 when it or its colour is not finite, or when its voxel joined no supervoxel (PCL's
     label 0: voxels no seed reached). There is no minimum number of points per voxel.
     """
@@ -79,7 +82,7 @@ class SupervoxelSegmenter:
                  adapt_lambda: bool = True, equalization: bool = False, lambda_: float = 0.5,
                  use_single_camera_transform: bool = False,
                  viewpoint: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                 supervoxel_normals: str = "vccs") -> None:
+                 supervoxel_normals: str = "vccs", convexity_tolerance: float = 0.0) -> None:
         self.voxel_resolution = check_number("voxel_resolution", voxel_resolution)
         self.seed_resolution = check_number("seed_resolution", seed_resolution)
         if self.seed_resolution < self.voxel_resolution:
@@ -102,8 +105,10 @@ class SupervoxelSegmenter:
         if vp.shape != (3,) or not np.isfinite(vp).all():
             raise ValueError(f"viewpoint must be 3 finite numbers, got {viewpoint!r}")
         self.viewpoint = vp
+        self.convexity_tolerance = check_number("convexity_tolerance", convexity_tolerance, allow_zero=True)
         self.merger = RegionMerger(self.threshold, self.rgb_color_space, self.convexity_criterion,
-                                   self.adapt_lambda, self.equalization, lam, tuple(vp), supervoxel_normals)
+                                   self.adapt_lambda, self.equalization, lam, tuple(vp), supervoxel_normals,
+                                   self.convexity_tolerance)
         self.supervoxel_normals = supervoxel_normals
         self.last_timings: dict[str, float] = {}
         self.last_info: SegmentationInfo | None = None
