@@ -310,7 +310,7 @@ def main(argv: list[str] | None = None) -> dict:
     if len(done) < len(frames):
         print(f"{len(done)} of {len(frames)} frames scored by every side: the figures below are of those")
     frames = {f: frames[f] for f in done}
-    complete = {s: {f: t[f] for f in done} for s, t in tables.items()} if done else {}
+    complete = {s: {f: t[f] for f in done} for s, t in tables.items() if t} if done else {}
     rows: dict[str, dict] = {}
     if "ours" in complete:
         k = choose(complete["ours"], frames)
