@@ -27,7 +27,9 @@ sys.path.insert(0, str(ROOT))
 import gymnasium as gym  # noqa: E402
 
 import lt_env  # noqa: E402,F401
+from lt_env.longterm.validate import forget_checked  # noqa: E402
 from lt_env.sensors.renderer import egl_plugin_path  # noqa: E402
+from lt_env.world.builder import forget_mesh_files  # noqa: E402
 
 CASES = {
     "default": ("LTWarehouse-v0", {}),  # the default warehouse, two 640x480 cameras
@@ -58,11 +60,8 @@ def make_once(env_id: str, kwargs: dict) -> float:
 
 def _forget() -> None:
     """Drop what a process keeps between envs, so the next env pays as the first one did."""
-    import lt_env.longterm.validate as validate
-    import lt_env.world.builder as builder
-
-    validate._CHECKED.clear()
-    builder._MESH_FILES.clear()
+    forget_checked()
+    forget_mesh_files()
 
 
 def main() -> None:

@@ -11,7 +11,7 @@ from lt_env.scenario import Scenario, load_scenario, scenario_path
 from lt_env.world.placement import check_placement
 from lt_env.world.spec import WorldSpec, world_spec
 
-__all__ = ["load_checked", "validate_scenario"]
+__all__ = ["forget_checked", "load_checked", "validate_scenario"]
 
 _CHECKED: dict[tuple, tuple] = {}  # (path, its bytes, size limit) -> (schedule file state, checked result)
 _CHECKED_MAX = 64
@@ -50,6 +50,11 @@ def load_checked(name_or_path: str | os.PathLike) -> tuple[Scenario, WorldSpec, 
             _CHECKED.clear()
         _CHECKED[key] = (_schedule_state(scenario), checked)
     return checked
+
+
+def forget_checked() -> None:
+    """Drop the results :func:`load_checked` keeps: the next env of the process loads and checks again."""
+    _CHECKED.clear()
 
 
 def _read(path) -> bytes | None:

@@ -36,7 +36,7 @@ from lt_env.world.spec import (
 )
 from lt_env.world.textures import ensure_textures
 
-__all__ = ["MAX_EDGE", "WORLD_COLLISION_GROUP", "WORLD_COLLISION_MASK", "World"]
+__all__ = ["MAX_EDGE", "WORLD_COLLISION_GROUP", "WORLD_COLLISION_MASK", "World", "forget_mesh_files"]
 
 _MESH_KINDS = ("floor", "cardboard", "stripes")
 _TEXTURES = (*CARDBOARD_TEXTURES, "concrete.png", "stripes.png", "palette.png")
@@ -61,6 +61,11 @@ class _MeshFile(NamedTuple):
 
 _MESH_FILES: dict[tuple, _MeshFile] = {}  # (parts, mesh settings, folders) -> its file: pure, per process
 _MESH_FILES_MAX = 4096
+
+
+def forget_mesh_files() -> None:
+    """Drop the mesh files this process keeps: the next world makes (and checks) its meshes again."""
+    _MESH_FILES.clear()
 
 
 class World:
