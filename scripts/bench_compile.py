@@ -10,6 +10,10 @@ extra one is compile time a fresh clone pays again (a literal argument, another 
     python scripts/bench_compile.py                                   # tests/test_pinned_digests.py
     python scripts/bench_compile.py -m "not slow"                     # the fast suite (what a fresh clone pays)
     python scripts/bench_compile.py tests/test_vccs.py --top 10 --json out/compile.json
+    python scripts/bench_compile.py --warmup -m "not slow"            # also: lt-warmup first, then the selection
+
+With ``--warmup`` a third run starts on another fresh cache that ``lt-warmup`` (what ``scripts/setup_env.sh`` runs
+after installing) fills first: its time, the selection's time after it and the compiles it left are printed too.
 """
 
 from __future__ import annotations
@@ -60,6 +64,15 @@ def _run(cache: Path, pytest_args: list[str], rows_file: Path) -> tuple[float, i
     return time.perf_counter() - t, proc.returncode
 
 
+def _warmup(cache: Path) -> float:
+    """Seconds ``python -m lt_env.app.warmup`` takes to fill ``cache``."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "lt_env.app.warmup"], cwd=ROOT, env=env, check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t
+
+
 def exclusive_times(rows: list) -> list[tuple[str, str, float]]:
     """Each compile's time less that of the compiles nested in it (numba compiles a callee inside its caller)."""
     rows = sorted(rows, key=lambda r: r[2])
@@ -80,6 +93,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--top", type=int, default=20, help="kernels listed by compile time")
     ap.add_argument("--json", type=Path, help="write the compile rows and the figures here")
+    ap.add_argument("--warmup", action="store_true", help="also run the selection after lt-warmup on a fresh cache")
     args, pytest_args = ap.parse_known_args()
     pytest_args = pytest_args or ["tests/test_pinned_digests.py", "-m", "not slow"]
     with tempfile.TemporaryDirectory(prefix="numba-cache-") as tmp:
@@ -88,6 +102,12 @@ def main() -> None:
         rows = json.loads(rows_file.read_text())
         cached_s, code2 = _run(cache, pytest_args, rows_file)
         again = json.loads(rows_file.read_text())
+        if args.warmup:
+            warm_cache = Path(tmp) / "warm"
+            warmup_s = _warmup(warm_cache)
+            after_s, code3 = _run(warm_cache, pytest_args, rows_file)
+            left = exclusive_times(json.loads(rows_file.read_text()))
+            code = code or code3
     if code or code2:
         print(f"warning: pytest exited with {code} (fresh) and {code2} (cached)", file=sys.stderr)
     own = exclusive_times(rows)
@@ -96,6 +116,14 @@ def main() -> None:
     print(f"fresh cache  {fresh_s:8.1f} s   ({len(rows)} compiles, {total:.1f} s compiling)")
     print(f"cached       {cached_s:8.1f} s   ({len(again)} compiles)")
     print(f"ratio fresh / cached: {fresh_s / cached_s:.2f}")
+    if args.warmup:
+        print(f"lt-warmup    {warmup_s:8.1f} s   (another fresh cache), then the selection {after_s:.1f} s "
+              f"({len(left)} compiles left, {sum(s for *_, s in left):.1f} s compiling)")
+        rest: dict[str, float] = collections.defaultdict(float)
+        for name, _, s in left:
+            rest[name] += s
+        for name, s in sorted(rest.items(), key=lambda kv: -kv[1])[: args.top]:
+            print(f"    left {s:6.2f}  {name}")
     per: dict[str, list] = collections.defaultdict(lambda: [0, 0.0, []])
     for name, sig, s in own:
         per[name][0] += 1
@@ -112,8 +140,10 @@ def main() -> None:
             print(f"           {sig[:150]}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"pytest_args": pytest_args, "fresh_s": fresh_s, "cached_s": cached_s,
-                                         "compile_s": total, "rows": rows}, indent=1))
+        figures = {"pytest_args": pytest_args, "fresh_s": fresh_s, "cached_s": cached_s, "compile_s": total}
+        if args.warmup:
+            figures.update(warmup_s=warmup_s, after_warmup_s=after_s)
+        args.json.write_text(json.dumps({**figures, "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

@@ -57,3 +57,15 @@ if [ ! -f "$stamp" ] || [ setup.cfg -nt "$stamp" ]; then
   pip_install -e ".[dev]"
   touch "$stamp"
 fi
+
+# numba's first compile of the kernels (about 100 s), done once here on all cores so that the demo, the tests and
+# the first gym.make load them from the caches beside the sources; again after a source file changes.
+warm=.venv/.lt_env_kernels_warm
+if [ ! -f "$warm" ] || [ "$stamp" -nt "$warm" ] || [ -n "$(find lt_env perception -name '*.py' -newer "$warm" -print -quit)" ]; then
+  echo "[setup] compiling the kernels (lt-warmup)"
+  if .venv/bin/python -m lt_env.app.warmup; then
+    touch "$warm"
+  else
+    echo "[setup] warning: lt-warmup failed; the kernels will compile on first use" >&2
+  fi
+fi
