@@ -172,6 +172,9 @@ def main() -> None:
             "supervoxel (seed 0.25)": {"seed_resolution": 0.25},
             "supervoxel (seed 0.25, rgb + equalization)": {
                 "seed_resolution": 0.25, "rgb_color_space": True, "adapt_lambda": False, "equalization": True},
+            "supervoxel (the noise sweep's choice)": {  # BENCHMARKS.md, "Under sensor noise"
+                "seed_resolution": 0.25, "threshold": 0.1, "convexity_criterion": True, "convexity_tolerance": 10.0,
+                "supervoxel_normals": "pca"},
         }.items()}
         medians = {}
         pcd = pcl_cloud_file(pts, cols, Path(tmp.name)) if args.pcl_bin is not None else None
