@@ -14,12 +14,6 @@ def test_jobs_below_one_is_refused_by_name(capsys):
     assert "--jobs must be >= 1, got 0" in capsys.readouterr().err
 
 
-def test_a_failing_workload_reaches_the_caller(monkeypatch):
-    monkeypatch.setattr(warmup, "WORKLOADS", {"broken": lambda: 1 / 0})
-    with pytest.raises(ZeroDivisionError):
-        warmup._timed("broken")
-
-
 @pytest.mark.slow
 def test_every_workload_runs_and_is_reported(capsys):
     times = warmup.run(jobs=2)

@@ -1,7 +1,7 @@
 """Compile the package's numba kernels into their on-disk caches before their first use.
 
 numba compiles a kernel the first time it runs and keeps the machine code beside the sources; over the env, its
-sensors and the perception pipeline that first compile takes about 100 s on 2 cores. ``scripts/setup_env.sh`` runs
+sensors and the perception pipeline that first compile adds up to about 100 s. ``scripts/setup_env.sh`` runs
 this once after installing, so that the first ``gym.make``, the demo and the tests load the kernels instead. Each
 workload runs in its own spawned process, as many at once as there are cores (numba compiles on one thread).
 
