@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -127,10 +128,12 @@ WORKLOADS = {"env sensors": _env_sensors, "env tasks and wrappers": _env_tasks, 
              "matching, memory, localisation": _matching_memory}
 
 
-def _quiet_worker() -> None:
-    """A worker's set-up: one numba thread, and its output (PyBullet's and the EGL plugin's prints) discarded; a
-    workload's exception still reaches the caller through its future."""
+def _quiet_worker(cache_home: str) -> None:
+    """A worker's set-up: one numba thread, its output (PyBullet's and the EGL plugin's prints) discarded (a
+    workload's exception still reaches the caller through its future), and ``cache_home`` as XDG_CACHE_HOME: the
+    renderer choice that "auto" measures on cores busy compiling is not kept for later processes."""
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    os.environ["XDG_CACHE_HOME"] = cache_home
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
     os.dup2(devnull, 2)
@@ -148,7 +151,8 @@ def run(jobs: int | None = None) -> dict[str, float]:
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(WORKLOADS)))
     ctx = multiprocessing.get_context("spawn")  # a fresh interpreter each: no state shared with the caller
     out: dict[str, float] = {}
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_quiet_worker) as pool:
+    with tempfile.TemporaryDirectory(prefix="lt_env_warmup_") as cache_home, ProcessPoolExecutor(
+            max_workers=jobs, mp_context=ctx, initializer=_quiet_worker, initargs=(cache_home,)) as pool:
         for fut in as_completed([pool.submit(_timed, name) for name in WORKLOADS]):
             name, seconds = fut.result()
             out[name] = seconds
